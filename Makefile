@@ -1,0 +1,42 @@
+# nightpipe — `make demo`, `make test`, `make bench`. Each creates .venv and installs when needed;
+# a second run installs nothing (the stamp file records what pyproject.toml last installed).
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+STAMP_TEST := $(VENV)/.installed-test
+
+.PHONY: demo test bench install install-test clean golden ocio
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip==26.3
+
+$(STAMP): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(STAMP_TEST): pyproject.toml | $(PY)
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $@ $(STAMP)
+
+install: $(STAMP)
+install-test: $(STAMP_TEST)
+
+demo: $(STAMP)
+	$(VENV)/bin/nightpipe demo -o out
+
+test: $(STAMP_TEST)
+	$(PY) -m pytest -q
+
+bench: $(STAMP_TEST)
+	$(PY) bench/grade_4k.py
+
+golden: $(STAMP_TEST)
+	$(PY) -m tests.golden.regenerate
+
+ocio: $(STAMP)
+	$(VENV)/bin/nightpipe ocio build -o ocio_config
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

@@ -1,0 +1,42 @@
+"""Shared checks and helpers for the grade stages (no I/O, no state)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["as_xyzv", "pixels_per_degree", "luminance"]
+
+
+def as_xyzv(xyzv, name: str = "xyzv") -> np.ndarray:
+    """Return *xyzv* as a float32 (H, W, 4) array without modifying the caller's data.
+
+    Raises ``ValueError`` naming the expected shape when the input is not (H, W, 4).
+    The returned array may share memory with the input: stages must not write into it.
+    """
+    arr = np.asarray(xyzv)
+    if arr.ndim != 3 or arr.shape[2] != 4:
+        raise ValueError(
+            f"{name}: expected an XYZV array of shape (H, W, 4), got shape {arr.shape}"
+        )
+    if arr.dtype != np.float32:
+        arr = arr.astype(np.float32)
+    return arr
+
+
+def pixels_per_degree(width_px: int, fov_deg: float) -> float:
+    """Pixels per degree at the image centre for a rectilinear (pinhole) image.
+
+    ``fov_deg`` is the horizontal field of view. At the centre of a pinhole image one degree spans
+    ``f · π/180`` pixels, with the focal length ``f = (W/2) / tan(fov/2)`` in pixels.
+    """
+    if not (0.0 < fov_deg < 180.0):
+        raise ValueError(f"fov_deg must be in (0, 180) degrees, got {fov_deg}")
+    if width_px <= 0:
+        raise ValueError(f"width_px must be positive, got {width_px}")
+    focal_px = (width_px / 2.0) / np.tan(np.radians(fov_deg) / 2.0)
+    return float(focal_px * np.pi / 180.0)
+
+
+def luminance(xyzv: np.ndarray) -> np.ndarray:
+    """Photopic luminance Y (cd/m²) of an XYZV array, as a float32 (H, W) view."""
+    return xyzv[..., 1]
