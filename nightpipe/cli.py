@@ -1,0 +1,446 @@
+"""The ``nightpipe`` command: grade, info, doctor, demo, ocio, ephemeris, moon.
+
+Failures print one line ``nightpipe: error: ...`` to stderr and exit 1 (2 for usage errors); a
+traceback only with ``--debug``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from . import __version__
+
+_DEBUG = False
+
+
+class NightpipeUsageError(click.UsageError):
+    pass
+
+
+def _err(msg: str) -> None:
+    click.echo(f"nightpipe: error: {msg}", err=True)
+
+
+def _warn(msg: str) -> None:
+    click.echo(f"nightpipe: warning: {msg}", err=True)
+
+
+def _info(msg: str) -> None:
+    click.echo(f"nightpipe: {msg}", err=True)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="nightpipe")
+@click.option("--debug", is_flag=True, help="Show tracebacks on errors.")
+def cli(debug: bool) -> None:
+    """Physically based night-vision grading (Jensen et al. 2001)."""
+    global _DEBUG
+    _DEBUG = debug
+
+
+# ------------------------------------------------------------------------------------ grade
+
+_STAGE_HELP = """Stage chain (oiiotool style; order matters; when any is given exactly these run):
+
+\b
+  --blueshift[:strength=S:xb=X:yb=Y]
+  --detail[:method=edge-stopping|jensen2001:strength=S]
+  --glare[:psf=auto|photopic|mesopic|scotopic:stellation=S:lwa=L:seed=N]
+  --ward[:ldmax=CD_M2:lwa=CD_M2|auto]
+  --display[:display=sRGB|Rec.1886|Display P3:gamma=none|print|backlit|projected|G]
+
+Without stage flags the default graph `night` runs (all five). To change one parameter of a graph
+and keep the rest, use --set NODE.PARAM=VALUE (e.g. --set ward.ldmax=80)."""
+
+
+def parse_stage_args(args: list[str]) -> list[tuple[str, dict]]:
+    """Parse ``--stage[:k=v[:k=v]]`` tokens into ``[(op, params), ...]``; usage errors otherwise."""
+    from .graph import NIGHT_STAGES, OPS
+
+    stages = []
+    for tok in args:
+        if not tok.startswith("--"):
+            raise NightpipeUsageError(f"unexpected argument {tok!r}")
+        body = tok[2:]
+        name, *mods = body.split(":")
+        if name not in NIGHT_STAGES:
+            raise NightpipeUsageError(
+                f"unknown option or stage {tok!r}; stages: {', '.join('--' + s for s in NIGHT_STAGES)}"
+            )
+        params = {}
+        for m in mods:
+            if "=" not in m:
+                raise NightpipeUsageError(f"{tok}: modifier {m!r} must be KEY=VALUE")
+            k, v = m.split("=", 1)
+            if k not in OPS[name].params:
+                raise NightpipeUsageError(
+                    f"{tok}: unknown modifier {k!r}; valid: {', '.join(OPS[name].params) or 'none'}"
+                )
+            params[k] = v
+        stages.append((name, params))
+    return stages
+
+
+def _parse_set(values) -> list[tuple[str, str, str]]:
+    out = []
+    for v in values:
+        if "=" not in v or "." not in v.split("=", 1)[0]:
+            raise NightpipeUsageError(f"--set {v!r}: use NODE.PARAM=VALUE")
+        lhs, val = v.split("=", 1)
+        node, param = lhs.split(".", 1)
+        out.append((node, param, val))
+    return out
+
+
+@cli.command(
+    context_settings={"ignore_unknown_options": True, "allow_extra_args": True},
+    epilog=_STAGE_HELP,
+)
+@click.argument("input", metavar="IN")
+@click.option("-o", "--output", "output", required=True, metavar="OUT",
+              help="Output image: .exr (scene-linear) or .png/.tif/.jpg (display-encoded).")
+@click.option("--graph", "graph_file", metavar="FILE", help="A graph JSON file (or 'night').")
+@click.option("--set", "sets", multiple=True, metavar="NODE.PARAM=VALUE",
+              help="Change one parameter of a graph node (repeatable).")
+@click.option("--fov", type=float, metavar="DEG", help="Horizontal field of view (degrees).")
+@click.option("--layer", metavar="NAME", help="Layer prefix of the channels to read (e.g. beauty).")
+@click.option("--colorspace", metavar="NAME", help="Colour space of an RGB input.")
+@click.option("--nits", type=float, metavar="CD_M2", help="cd/m² per unit of an RGB input.")
+@click.option("--out-colorspace", metavar="NAME", help="Colour space of an EXR output.")
+@click.option("-d", "dtype", type=click.Choice(["half", "float"]), help="EXR output data type.")
+@click.option("--compression", default="piz", show_default=True, help="EXR compression.")
+@click.option("--force", is_flag=True, help="Allow overwriting the input file.")
+@click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output.")
+@click.option("--frames", metavar="RANGE", help="Frame range for #### patterns, e.g. 1001-1100.")
+@click.option("-j", "--jobs", type=int, default=0, metavar="N",
+              help="Worker processes for --frames (default: one per core).")
+@click.option("--stats", is_flag=True, help="Print per-node timings.")
+@click.option("-q", "--quiet", is_flag=True, help="No warnings or progress.")
+@click.pass_context
+def grade(ctx, input, output, graph_file, sets, fov, layer, colorspace, nits, out_colorspace,
+          dtype, compression, force, no_clobber, frames, jobs, stats, quiet):
+    """Grade IN for a viewer who is not dark-adapted and write OUT."""
+    from .graph import chain_graph, default_graph, load_graph
+
+    from .graph import GraphError
+
+    chain = parse_stage_args(ctx.args)
+    if graph_file and chain:
+        raise NightpipeUsageError("give either --graph or a stage chain, not both")
+    g = load_graph(graph_file) if graph_file else None
+    try:
+        if g is None:
+            g = chain_graph(chain, name="cli") if chain else default_graph()
+        for node, param, val in _parse_set(sets):
+            g.set_params(node, **{param: val})
+        g.validate()
+    except GraphError as exc:
+        raise NightpipeUsageError(str(exc)) from None
+    kwargs = dict(graph=g, fov_deg=fov, layer=layer, colorspace=colorspace, nits=nits,
+                  out_colorspace=out_colorspace, dtype=dtype, compression=compression,
+                  force=force, no_clobber=no_clobber)
+    if frames:
+        _grade_frames(input, output, frames, jobs, kwargs, stats, quiet)
+        return
+    if "#" in input or "#" in output:
+        raise NightpipeUsageError("a #### pattern needs --frames RANGE")
+    from .pipeline import grade_file
+
+    rep = grade_file(input, output, **kwargs)
+    if not quiet:
+        for w in rep.warnings:
+            _warn(w)
+    if stats:
+        _print_stats(rep)
+
+
+def _print_stats(rep) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{rep.input} → {rep.output}", show_lines=False)
+    t.add_column("node")
+    t.add_column("op")
+    t.add_column("seconds", justify="right")
+    t.add_column("note")
+    t.add_row("(read)", "io", f"{rep.read_seconds:.3f}", "")
+    for s in rep.stats:
+        note = "disabled" if not s.enabled else ("cached" if s.cached else "")
+        if s.info.get("clipped_pixels") is not None:
+            note = (note + " " if note else "") + f"{s.info['clipped_pixels']} px clip"
+        if s.op in ("read", "write"):
+            continue
+        t.add_row(s.node, s.op, f"{s.seconds:.3f}", note)
+    t.add_row("(write)", "io", f"{rep.write_seconds:.3f}", "")
+    t.add_row("total", "", f"{rep.seconds:.3f}", f"fov {rep.fov_deg:g}°, L_wa {rep.L_wa_cd_m2:.3g} cd/m²")
+    Console(stderr=True).print(t)
+
+
+def _grade_one_frame(args):
+    from .pipeline import grade_file
+
+    inp, out, kwargs = args
+    rep = grade_file(inp, out, **kwargs)
+    return rep.warnings, rep.seconds
+
+
+def _grade_frames(input, output, frames, jobs, kwargs, stats, quiet):
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from rich.progress import Progress
+
+    from .pipeline import expand_frames, frame_path
+
+    nums = expand_frames(frames)
+    work = [(frame_path(input, f), frame_path(output, f), kwargs) for f in nums]
+    missing = [w[0] for w in work if not Path(w[0]).exists()]
+    if missing:
+        raise click.ClickException(
+            f"{len(missing)} of {len(work)} input frames are missing (first: {missing[0]})"
+        )
+    jobs = jobs or min(len(work), os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    failures = []
+    with Progress(disable=quiet, transient=True, console=None) as prog:
+        task = prog.add_task("grading", total=len(work))
+        if jobs == 1:
+            for w in work:
+                try:
+                    _grade_one_frame(w)
+                except Exception as exc:  # noqa: BLE001 - reported per frame
+                    failures.append((w[0], exc))
+                prog.advance(task)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                futs = {ex.submit(_grade_one_frame, w): w for w in work}
+                for fut in as_completed(futs):
+                    try:
+                        fut.result()
+                    except Exception as exc:  # noqa: BLE001
+                        failures.append((futs[fut][0], exc))
+                    prog.advance(task)
+    if not quiet:
+        _info(f"graded {len(work) - len(failures)} of {len(work)} frames in "
+              f"{time.perf_counter() - t0:.1f} s with {jobs} process(es)")
+    if failures:
+        raise click.ClickException(
+            f"{len(failures)} frame(s) failed; first: {failures[0][0]}: {failures[0][1]}"
+        )
+
+
+# ------------------------------------------------------------------------------------ info
+
+
+def image_info(path, *, layer=None, colorspace=None, nits=None) -> dict:
+    """Channels, units, luminance statistics, adaptation shares and metadata of an image."""
+    import numpy as np
+
+    from . import io
+    from .stages.blueshift import LOG10_Y_PHOTOPIC, LOG10_Y_SCOTOPIC
+    from .stages.ward import adaptation_luminance_logaverage
+
+    img = io.read_image(path, layer=layer, colorspace=colorspace, nits=nits)
+    Y = img.xyzv[..., 1]
+    finite = np.isfinite(Y)
+    Yf = Y[finite]
+    n = Y.size
+    scot = np.count_nonzero(Yf < 10.0**LOG10_Y_SCOTOPIC)
+    phot = np.count_nonzero(Yf > 10.0**LOG10_Y_PHOTOPIC)
+    pct = np.percentile(Yf, [1, 50, 99]) if Yf.size else [float("nan")] * 3
+    return {
+        "path": str(path),
+        "width": int(img.xyzv.shape[1]),
+        "height": int(img.xyzv.shape[0]),
+        "channels": list(img.channel_names) if getattr(img, "channel_names", None) else None,
+        "source_colorspace": img.source_colorspace or "CIE XYZ (absolute)",
+        "dtype": img.dtype,
+        "units": img.attributes.get("nightpipe:units", "unknown"),
+        "v_estimated": bool(img.v_estimated),
+        "fov_deg": img.fov_deg,
+        "luminance_cd_m2": {
+            "min": float(Yf.min()) if Yf.size else None,
+            "max": float(Yf.max()) if Yf.size else None,
+            "mean": float(Yf.mean()) if Yf.size else None,
+            "log_average": adaptation_luminance_logaverage(Y),
+            "p01": float(pct[0]), "median": float(pct[1]), "p99": float(pct[2]),
+        },
+        "nonfinite_pixels": int(n - np.count_nonzero(finite)),
+        "share": {
+            "scotopic": scot / n,
+            "mesopic": (Yf.size - scot - phot) / n,
+            "photopic": phot / n,
+        },
+        "metadata": {k: _jsonable(v) for k, v in img.attributes.items()},
+        "warnings": list(img.warnings),
+    }
+
+
+def _jsonable(v):
+    try:
+        json.dumps(v)
+        return v
+    except TypeError:
+        try:
+            return [float(x) for x in v]
+        except TypeError:
+            return str(v)
+
+
+@cli.command()
+@click.argument("input", metavar="IN")
+@click.option("--layer", metavar="NAME")
+@click.option("--colorspace", metavar="NAME")
+@click.option("--nits", type=float, metavar="CD_M2")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def info(input, layer, colorspace, nits, as_json):
+    """Channels, units, luminance statistics and metadata of IN."""
+    d = image_info(input, layer=layer, colorspace=colorspace, nits=nits)
+    if as_json:
+        click.echo(json.dumps(d, indent=2))
+        return
+    L = d["luminance_cd_m2"]
+    s = d["share"]
+    lines = [
+        f"{d['path']}: {d['width']}×{d['height']} {d['dtype']}",
+        f"  channels      {', '.join(d['channels'] or [])}",
+        f"  colour space  {d['source_colorspace']}{'  (V estimated from XYZ)' if d['v_estimated'] else ''}",
+        f"  units         {d['units']}",
+        f"  fov           {d['fov_deg'] if d['fov_deg'] is not None else 'not recorded'}",
+        f"  Y cd/m²       min {L['min']:.4g}  median {L['median']:.4g}  mean {L['mean']:.4g}  "
+        f"max {L['max']:.4g}  log-average {L['log_average']:.4g}",
+        f"  pixels        scotopic {100 * s['scotopic']:.1f} %  mesopic {100 * s['mesopic']:.1f} %  "
+        f"photopic {100 * s['photopic']:.1f} %  (Y < 0.01 / 0.01-3.98 / > 3.98 cd/m²)",
+    ]
+    if d["nonfinite_pixels"]:
+        lines.append(f"  non-finite    {d['nonfinite_pixels']} pixels")
+    for k, v in sorted(d["metadata"].items()):
+        sv = str(v)
+        lines.append(f"  {k:<22} {sv if len(sv) < 100 else sv[:97] + '...'}")
+    click.echo("\n".join(lines))
+    for w in d["warnings"]:
+        _warn(w)
+
+
+# ------------------------------------------------------------------------------------ doctor
+
+
+@cli.command()
+def doctor():
+    """Versions of the libraries, the OCIO config in use, data files found."""
+    import importlib
+    import importlib.metadata as md
+
+    rows = []
+    for dist in ("numpy", "openimageio", "opencolorio", "openexr", "scipy", "opencv-contrib-python-headless",
+                 "embreex", "pyerfa", "astropy-iers-data", "click", "rich", "colour-science"):
+        try:
+            rows.append((dist, md.version(dist)))
+        except md.PackageNotFoundError:
+            rows.append((dist, "NOT INSTALLED"))
+    click.echo(f"nightpipe {__version__} (Python {sys.version.split()[0]})")
+    for name, ver in rows:
+        click.echo(f"  {name:<32} {ver}")
+    try:
+        import OpenImageIO as oiio
+
+        click.echo(f"  {'OCIO inside OpenImageIO':<32} {oiio.get_string_attribute('opencolorio_version')}")
+    except Exception as exc:  # noqa: BLE001
+        click.echo(f"  OpenImageIO import failed: {exc}")
+    root = Path(__file__).resolve().parent.parent
+    ocio_env = os.environ.get("OCIO")
+    bundled = root / "ocio_config" / "config.ocio"
+    click.echo(f"  $OCIO                            {ocio_env or '(not set)'}")
+    click.echo(f"  nightpipe OCIO config            {bundled if bundled.exists() else 'not found'}")
+    if bundled.exists():
+        try:
+            import PyOpenColorIO as ocio
+
+            cfg = ocio.Config.CreateFromFile(str(bundled))
+            cfg.validate()
+            click.echo(f"    loads and validates ({len(list(cfg.getDisplays()))} displays)")
+        except Exception as exc:  # noqa: BLE001
+            click.echo(f"    does NOT load: {exc}")
+    data = root / "data"
+    files = sorted(p for p in data.glob("*") if p.is_file()) if data.exists() else []
+    click.echo(f"  data folder                      {data if data.exists() else 'not found'}")
+    for p in files:
+        click.echo(f"    {p.name:<30} {p.stat().st_size / 1e6:8.2f} MB")
+
+
+# ------------------------------------------------------------------------------------ demo
+
+
+@cli.command()
+@click.option("-o", "--output", "out_dir", default="out", show_default=True, metavar="DIR")
+@click.option("--size", default=768, show_default=True, help="Width of the test chart, px.")
+def demo(out_dir, size):
+    """Build the synthetic night test chart, grade it, write out/demo.{exr,png} and a contact sheet."""
+    from .demo import run_demo
+
+    paths = run_demo(out_dir, width=size, log=_info)
+    for p in paths:
+        click.echo(str(p))
+
+
+# ------------------------------------------------------------------------------------ ocio
+
+
+@cli.group()
+def ocio():
+    """The nightpipe OCIO config."""
+
+
+@ocio.command("build")
+@click.option("-o", "--output", "out_dir", default="ocio_config", show_default=True, metavar="DIR")
+def ocio_build_cmd(out_dir):
+    """Generate config.ocio and its LUTs into DIR."""
+    from .ocio_build import build_config
+
+    path = build_config(out_dir)
+    click.echo(str(path))
+
+
+# ------------------------------------------------------------------------------------ entry
+
+
+def main(argv=None) -> int:
+    """Console entry point: runs the click group and turns errors into one line."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        cli.main(args=argv, prog_name="nightpipe", standalone_mode=False)
+        return 0
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        _err("aborted")
+        return 1
+    except click.UsageError as exc:
+        if debug:
+            raise
+        _err(exc.format_message())
+        return 2
+    except click.ClickException as exc:
+        if debug:
+            raise
+        _err(exc.format_message())
+        return 1
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+    except Exception as exc:  # noqa: BLE001 - one line, unless --debug
+        if debug:
+            raise
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        _err(msg)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

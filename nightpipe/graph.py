@@ -1,0 +1,683 @@
+"""The grade as a node graph: nodes, graphs, graph files, validation, execution, caching.
+
+A node wraps one stage (:mod:`nightpipe.stages`) with its parameters and an ``enabled`` flag
+(a disabled node passes its input through). A graph is a DAG of nodes stored as a versioned JSON
+file (``nightpipe/schema/graph.schema.json`` documents the format; :func:`validate_graph_dict`
+enforces it with one error naming the node). Nodes are hashed from their op, parameters and input
+hashes; within a run a node whose hash was already computed is not computed again.
+
+The default graph ``night`` is read → blueshift → detail → glare → ward → display → write.
+
+Examples
+--------
+>>> g = default_graph()
+>>> [n.id for n in g.topological_order()]
+['read', 'blueshift', 'detail', 'glare', 'ward', 'display', 'write']
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = [
+    "GRAPH_FORMAT_VERSION",
+    "GraphError",
+    "ParamSpec",
+    "OpSpec",
+    "OPS",
+    "Node",
+    "Graph",
+    "Context",
+    "NodeStats",
+    "RunResult",
+    "default_graph",
+    "chain_graph",
+    "load_graph",
+    "save_graph",
+    "validate_graph_dict",
+]
+
+#: Version of the graph file format written by :func:`save_graph`.
+GRAPH_FORMAT_VERSION = 1
+
+
+class GraphError(ValueError):
+    """An invalid graph or node: the message names the node and what is wrong."""
+
+
+# --------------------------------------------------------------------------------------------
+# Op registry
+# --------------------------------------------------------------------------------------------
+
+_AUTO = "auto"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter of an op: its graph/CLI name, type, default, and the stage keyword it feeds."""
+
+    name: str
+    type: str  # "float", "int", "str", "bool", "float|auto"
+    default: Any
+    kwarg: str
+    doc: str
+    choices: tuple[str, ...] | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+
+    def coerce(self, value, where: str):
+        """Check and convert *value* (possibly a CLI string) to this parameter's type."""
+        t = self.type
+        try:
+            if t == "float|auto":
+                if value is None or (isinstance(value, str) and value.strip().lower() == _AUTO):
+                    return None
+                v = _to_float(value)
+            elif t == "float":
+                v = _to_float(value)
+            elif t == "int":
+                if isinstance(value, bool):
+                    raise TypeError
+                if isinstance(value, float) and not value.is_integer():
+                    raise TypeError
+                v = int(value)
+            elif t == "bool":
+                if isinstance(value, bool):
+                    return value
+                s = str(value).strip().lower()
+                if s in ("1", "true", "yes", "on"):
+                    return True
+                if s in ("0", "false", "no", "off"):
+                    return False
+                raise TypeError
+            elif t == "str":
+                if not isinstance(value, (str, int, float)) or isinstance(value, bool):
+                    raise TypeError
+                v = str(value)
+                if self.choices is not None and v not in self.choices:
+                    raise GraphError(
+                        f"{where}: parameter {self.name!r} must be one of "
+                        f"{', '.join(self.choices)}; got {v!r}"
+                    )
+                return v
+            else:  # pragma: no cover - registry error
+                raise AssertionError(t)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, GraphError):
+                raise
+            raise GraphError(
+                f"{where}: parameter {self.name!r} expects {t.replace('|', ' or ')}, got {value!r}"
+            ) from None
+        if self.minimum is not None and v < self.minimum:
+            raise GraphError(f"{where}: parameter {self.name!r} must be ≥ {self.minimum}, got {v}")
+        if self.maximum is not None and v > self.maximum:
+            raise GraphError(f"{where}: parameter {self.name!r} must be ≤ {self.maximum}, got {v}")
+        return v
+
+
+def _to_float(value) -> float:
+    if isinstance(value, bool):
+        raise TypeError
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError
+    return v
+
+
+@dataclass(frozen=True)
+class OpSpec:
+    """An op: a stage function, its parameters, and which run-context values it receives."""
+
+    name: str
+    run: Callable[..., Any] | None
+    params: dict[str, ParamSpec]
+    doc: str
+    context: tuple[str, ...] = ()  # keys of Context passed as keywords (e.g. fov_deg)
+    n_inputs: int = 1
+    produces: str = "xyzv"  # "xyzv" or "display"
+
+
+def _p(name, type_, default, kwarg=None, doc="", **kw) -> ParamSpec:
+    return ParamSpec(name, type_, default, kwarg or name, doc, **kw)
+
+
+def _stage_blueshift(x, **kw):
+    from .stages.blueshift import blueshift_Jensen2001
+
+    return blueshift_Jensen2001(x, **kw)
+
+
+def _stage_ward(x, *, L_wa_cd_m2=None, context_L_wa_cd_m2=None, **kw):
+    from .stages.ward import tonemap_Ward1994
+
+    lwa = L_wa_cd_m2 if L_wa_cd_m2 is not None else context_L_wa_cd_m2
+    return tonemap_Ward1994(x, L_wa_cd_m2=lwa, **kw)
+
+
+def _stage_display(x, **kw):
+    from .stages.display import display_encode
+
+    return display_encode(x, **kw)
+
+
+def _stage_detail(x, **kw):
+    from .stages.detail import detail
+
+    return detail(x, **kw)
+
+
+def _stage_glare(x, *, L_wa_cd_m2=None, context_L_wa_cd_m2=None, **kw):
+    from .stages.glare import glare_Spencer1995
+
+    lwa = L_wa_cd_m2 if L_wa_cd_m2 is not None else context_L_wa_cd_m2
+    return glare_Spencer1995(x, L_wa_cd_m2=lwa, **kw)
+
+
+def _ops() -> dict[str, OpSpec]:
+    from .stages.display import DISPLAYS, GAMMA_PRESETS
+
+    ops = [
+        OpSpec("read", None, {}, "The graph's input image (XYZV, absolute units).", n_inputs=0),
+        OpSpec(
+            "blueshift",
+            _stage_blueshift,
+            {
+                "strength": _p("strength", "float", 1.0, doc="0..1; 1 = the paper", minimum=0.0, maximum=1.0),
+                "xb": _p("xb", "float", 0.25, doc="x of the scotopic blue", minimum=0.0, maximum=1.0),
+                "yb": _p("yb", "float", 0.25, doc="y of the scotopic blue", minimum=0.0, maximum=1.0),
+            },
+            "Mesopic blue shift (Jensen et al. 2001 §3.1).",
+        ),
+        OpSpec(
+            "detail",
+            _stage_detail,
+            {
+                "method": _p("method", "str", "edge-stopping", doc="edge-stopping or jensen2001",
+                             choices=("edge-stopping", "jensen2001")),
+                "strength": _p("strength", "float", 1.0, doc="0..1; 0 = identity", minimum=0.0, maximum=1.0),
+            },
+            "Loss of detail that keeps edges (Jensen et al. 2001 §3.2).",
+            context=("fov_deg",),
+        ),
+        OpSpec(
+            "glare",
+            _stage_glare,
+            {
+                "psf": _p("psf", "str", "auto", doc="auto, photopic, mesopic or scotopic",
+                          choices=("auto", "photopic", "mesopic", "scotopic")),
+                "stellation": _p("stellation", "float", 1.0, doc="flare-line strength, 0 = PSF only",
+                                 minimum=0.0, maximum=4.0),
+                "lwa": _p("lwa", "float|auto", None, kwarg="L_wa_cd_m2",
+                          doc="adaptation luminance for psf=auto, cd/m²", minimum=0.0),
+                "seed": _p("seed", "int", 0, doc="seed of the pupil's fibre pattern", minimum=0),
+            },
+            "Stellations and glare (Spencer et al. 1995 PSF; Jensen et al. 2001 §3.3).",
+            context=("fov_deg", "L_wa_cd_m2"),
+        ),
+        OpSpec(
+            "ward",
+            _stage_ward,
+            {
+                "ldmax": _p("ldmax", "float", 100.0, kwarg="L_dmax_cd_m2",
+                            doc="maximum display luminance, cd/m²", minimum=1e-3),
+                "lwa": _p("lwa", "float|auto", None, kwarg="L_wa_cd_m2",
+                          doc="world adaptation luminance, cd/m² (auto: log-average of the input)",
+                          minimum=0.0),
+            },
+            "Ward 1994 contrast-based scale factor (Jensen et al. 2001 §3.4).",
+            context=("L_wa_cd_m2",),
+        ),
+        OpSpec(
+            "display",
+            _stage_display,
+            {
+                "display": _p("display", "str", "sRGB", doc="output display", choices=tuple(DISPLAYS)),
+                "gamma": _p("gamma", "str", "none",
+                            doc="viewing gamma: a number or " + ", ".join(GAMMA_PRESETS)),
+            },
+            "Display encoding and viewing-condition gamma (Jensen et al. 2001 §3.5) via OCIO.",
+            produces="display",
+        ),
+        OpSpec("write", None, {}, "The graph's output.", n_inputs=1, produces="sink"),
+    ]
+    return {op.name: op for op in ops}
+
+
+class _LazyOps(dict):
+    def _fill(self):
+        if not dict.__len__(self):
+            dict.update(self, _ops())
+
+    def __getitem__(self, k):
+        self._fill()
+        return dict.__getitem__(self, k)
+
+    def __contains__(self, k):
+        self._fill()
+        return dict.__contains__(self, k)
+
+    def __iter__(self):
+        self._fill()
+        return dict.__iter__(self)
+
+    def __len__(self):
+        self._fill()
+        return dict.__len__(self)
+
+    def keys(self):
+        self._fill()
+        return dict.keys(self)
+
+    def items(self):
+        self._fill()
+        return dict.items(self)
+
+    def values(self):
+        self._fill()
+        return dict.values(self)
+
+
+#: The op registry: name → :class:`OpSpec`.
+OPS: dict[str, OpSpec] = _LazyOps()
+
+#: The stages of the default ``night`` graph, in order.
+NIGHT_STAGES = ("blueshift", "detail", "glare", "ward", "display")
+
+
+# --------------------------------------------------------------------------------------------
+# Nodes and graphs
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Node:
+    """A node: an op with parameters, an enabled flag and its input node ids."""
+
+    id: str
+    op: str
+    params: dict[str, Any] = field(default_factory=dict)
+    inputs: list[str] = field(default_factory=list)
+    enabled: bool = True
+
+    def spec(self) -> OpSpec:
+        if self.op not in OPS:
+            raise GraphError(
+                f"node {self.id!r}: unknown op {self.op!r}; valid ops: {', '.join(OPS)}"
+            )
+        return OPS[self.op]
+
+    def resolved_params(self) -> dict[str, Any]:
+        """All parameters of the op (defaults filled in), checked and converted."""
+        spec = self.spec()
+        out = {}
+        for key in self.params:
+            if key not in spec.params:
+                valid = ", ".join(spec.params) or "none"
+                raise GraphError(
+                    f"node {self.id!r}: unknown parameter {key!r} for op {self.op!r}; valid: {valid}"
+                )
+        for name, ps in spec.params.items():
+            value = self.params.get(name, ps.default)
+            out[name] = ps.coerce(value, f"node {self.id!r}") if name in self.params else value
+        return out
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"id": self.id, "op": self.op}
+        if self.inputs:
+            d["inputs"] = list(self.inputs)
+        if self.params:
+            d["params"] = dict(self.params)
+        if not self.enabled:
+            d["enabled"] = False
+        return d
+
+
+@dataclass
+class Graph:
+    """A DAG of :class:`Node` objects (order of ``nodes`` is free; execution is topological)."""
+
+    nodes: list[Node]
+    name: str = "custom"
+    description: str = ""
+
+    def node(self, node_id: str) -> Node:
+        for n in self.nodes:
+            if n.id == node_id:
+                return n
+        raise GraphError(f"no node {node_id!r} in graph {self.name!r}")
+
+    def validate(self) -> "Graph":
+        """Check ops, parameters, inputs and acyclicity; raise :class:`GraphError` naming the node."""
+        ids = [n.id for n in self.nodes]
+        seen = set()
+        for n in self.nodes:
+            if not isinstance(n.id, str) or not n.id:
+                raise GraphError("every node needs a non-empty string 'id'")
+            if n.id in seen:
+                raise GraphError(f"node {n.id!r}: duplicate node id")
+            seen.add(n.id)
+        for n in self.nodes:
+            spec = n.spec()
+            n.resolved_params()
+            if len(n.inputs) != spec.n_inputs:
+                if spec.n_inputs == 0:
+                    raise GraphError(f"node {n.id!r}: op {n.op!r} takes no input, got {n.inputs}")
+                if not n.inputs:
+                    raise GraphError(f"node {n.id!r}: missing input (op {n.op!r} needs one)")
+                raise GraphError(
+                    f"node {n.id!r}: op {n.op!r} takes {spec.n_inputs} input(s), got {len(n.inputs)}"
+                )
+            for i in n.inputs:
+                if i not in seen:
+                    raise GraphError(f"node {n.id!r}: input {i!r} is not a node of this graph")
+                if OPS[self.node(i).op].produces == "sink":
+                    raise GraphError(f"node {n.id!r}: input {i!r} is a write node and has no output")
+                if OPS[self.node(i).op].produces == "display" and n.op != "write":
+                    raise GraphError(
+                        f"node {n.id!r}: input {i!r} is display-encoded; only a write node may follow it"
+                    )
+        self.topological_order()
+        if not any(n.op == "read" for n in self.nodes):
+            raise GraphError(f"graph {self.name!r} has no read node")
+        del ids
+        return self
+
+    def topological_order(self) -> list[Node]:
+        """Nodes in execution order (inputs first); a cycle raises naming a node on it."""
+        state: dict[str, int] = {}
+        order: list[Node] = []
+        by_id = {n.id: n for n in self.nodes}
+
+        def visit(n: Node, stack: list[str]):
+            st = state.get(n.id, 0)
+            if st == 2:
+                return
+            if st == 1:
+                cyc = " → ".join(stack[stack.index(n.id):] + [n.id])
+                raise GraphError(f"node {n.id!r}: the graph has a cycle ({cyc})")
+            state[n.id] = 1
+            for i in n.inputs:
+                if i in by_id:
+                    visit(by_id[i], stack + [n.id])
+            state[n.id] = 2
+            order.append(n)
+
+        for n in self.nodes:
+            visit(n, [])
+        return order
+
+    def to_dict(self) -> dict:
+        return {
+            "nightpipe_graph": GRAPH_FORMAT_VERSION,
+            "name": self.name,
+            "description": self.description,
+            "nodes": [n.to_dict() for n in self.topological_order()],
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=False)
+
+    def copy(self) -> "Graph":
+        return copy.deepcopy(self)
+
+    def set_params(self, node_id: str, **params) -> "Graph":
+        """Set parameters of one node (checked); returns the graph for chaining."""
+        n = self.node(node_id)
+        n.params.update(params)
+        n.resolved_params()
+        return self
+
+    def stage_nodes(self) -> list[Node]:
+        return [n for n in self.topological_order() if n.op not in ("read", "write")]
+
+    # ---------------------------------------------------------------- execution
+
+    def run(
+        self,
+        xyzv: np.ndarray,
+        *,
+        fov_deg: float,
+        L_wa_cd_m2: float | None = None,
+        cache: dict | None = None,
+        progress: Callable[[str], None] | None = None,
+    ) -> "RunResult":
+        """Run the graph on an absolute XYZV array.
+
+        Parameters
+        ----------
+        xyzv : ndarray (H, W, 4)
+            The image fed to every ``read`` node. Not modified.
+        fov_deg : float
+            Horizontal field of view of the image, degrees (sizes the blur and the glare).
+        L_wa_cd_m2 : float, optional
+            Adaptation luminance shared by glare (``psf=auto``) and ward; default: the
+            log-average luminance of the input (computed before any stage spreads light).
+        cache : dict, optional
+            A dict kept between runs to reuse results of identical nodes (keyed by content hash).
+
+        Returns
+        -------
+        RunResult
+            Outputs by write-node id (and by every node id in ``results``), with per-node stats.
+        """
+        from .stages._common import as_xyzv
+        from .stages.ward import adaptation_luminance_logaverage, clipped_pixel_count
+
+        self.validate()
+        src = as_xyzv(xyzv, "graph input")
+        if L_wa_cd_m2 is None:
+            L_wa_cd_m2 = adaptation_luminance_logaverage(src[..., 1])
+        ctx = Context(fov_deg=float(fov_deg), L_wa_cd_m2=float(L_wa_cd_m2))
+        # Hashing a 4K frame costs ~0.2 s: only needed when results are kept between runs.
+        input_hash = _array_hash(src) if cache is not None else "this-run"
+        cache = {} if cache is None else cache
+        hashes: dict[str, str] = {}
+        results: dict[str, np.ndarray] = {}
+        stats: list[NodeStats] = []
+        for n in self.topological_order():
+            spec = n.spec()
+            params = n.resolved_params()
+            h = _node_hash(n, params, [hashes[i] for i in n.inputs], input_hash, ctx, spec)
+            hashes[n.id] = h
+            t0 = time.perf_counter()
+            cached = False
+            if spec.name == "read":
+                out = src
+            elif spec.name == "write" or not n.enabled:
+                out = results[n.inputs[0]]
+            elif h in cache:
+                out, cached = cache[h], True
+            else:
+                if progress:
+                    progress(n.id)
+                kwargs = {spec.params[k].kwarg: v for k, v in params.items()}
+                for key in spec.context:
+                    val = getattr(ctx, key)
+                    if key == "L_wa_cd_m2":
+                        kwargs["context_L_wa_cd_m2"] = val
+                    else:
+                        kwargs[key] = val
+                out = spec.run(results[n.inputs[0]], **kwargs)
+                cache[h] = out
+            dt = time.perf_counter() - t0
+            info = {}
+            if n.op == "ward" and n.enabled:
+                info["clipped_pixels"] = clipped_pixel_count(out)
+            stats.append(NodeStats(n.id, n.op, dt, cached, n.enabled, info))
+            results[n.id] = out
+        outputs = {n.id: results[n.id] for n in self.nodes if n.op == "write"}
+        return RunResult(outputs=outputs, results=results, stats=stats, context=ctx)
+
+
+@dataclass(frozen=True)
+class Context:
+    """Values a run derives from its input and hands to the stages that need them."""
+
+    fov_deg: float
+    L_wa_cd_m2: float
+
+
+@dataclass(frozen=True)
+class NodeStats:
+    """Timing and notes for one node of a run."""
+
+    node: str
+    op: str
+    seconds: float
+    cached: bool
+    enabled: bool
+    info: dict
+
+
+@dataclass
+class RunResult:
+    """What :meth:`Graph.run` returns."""
+
+    outputs: dict[str, np.ndarray]
+    results: dict[str, np.ndarray]
+    stats: list[NodeStats]
+    context: Context
+
+    @property
+    def output(self) -> np.ndarray:
+        """The single write node's output (error if the graph has several)."""
+        if len(self.outputs) != 1:
+            raise GraphError(f"graph has {len(self.outputs)} outputs; pick one of {list(self.outputs)}")
+        return next(iter(self.outputs.values()))
+
+
+def _array_hash(a: np.ndarray) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    h.update(str(a.shape).encode())
+    h.update(str(a.dtype).encode())
+    h.update(np.ascontiguousarray(a).view(np.uint8).reshape(-1).data)
+    return h.hexdigest()
+
+
+def _node_hash(n: Node, params, input_hashes, input_hash, ctx, spec) -> str:
+    payload = {
+        "op": n.op,
+        "enabled": n.enabled,
+        "params": params,
+        "inputs": input_hashes,
+        "ctx": [getattr(ctx, k) for k in spec.context],
+    }
+    if n.op == "read":
+        payload["image"] = input_hash
+    h = hashlib.blake2b(json.dumps(payload, sort_keys=True, default=str).encode(), digest_size=16)
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------------------
+# Building, loading and saving
+# --------------------------------------------------------------------------------------------
+
+
+def chain_graph(stages, *, name: str = "custom", description: str = "") -> Graph:
+    """A linear graph read → stages… → write.
+
+    *stages* is a sequence of op names or ``(op, params)`` pairs; repeated ops get ids ``op``,
+    ``op2``, … .
+    """
+    nodes = [Node("read", "read")]
+    prev = "read"
+    counts: dict[str, int] = {}
+    for item in stages:
+        op, params = (item, {}) if isinstance(item, str) else (item[0], dict(item[1]))
+        counts[op] = counts.get(op, 0) + 1
+        nid = op if counts[op] == 1 else f"{op}{counts[op]}"
+        nodes.append(Node(nid, op, params, [prev]))
+        prev = nid
+    nodes.append(Node("write", "write", {}, [prev]))
+    return Graph(nodes, name=name, description=description).validate()
+
+
+def default_graph() -> Graph:
+    """The ``night`` graph: read → blueshift → detail → glare → ward → display → write."""
+    return chain_graph(
+        NIGHT_STAGES,
+        name="night",
+        description="Jensen et al. 2001 §3: blue shift, loss of detail, glare, Ward scale, display.",
+    )
+
+
+def validate_graph_dict(d: Any, source: str = "graph") -> Graph:
+    """Build a :class:`Graph` from a parsed JSON object, checking it against the schema."""
+    if not isinstance(d, dict):
+        raise GraphError(f"{source}: a graph file must hold a JSON object")
+    version = d.get("nightpipe_graph")
+    if version is None:
+        raise GraphError(f"{source}: missing 'nightpipe_graph' (the format version, {GRAPH_FORMAT_VERSION})")
+    if version != GRAPH_FORMAT_VERSION:
+        raise GraphError(
+            f"{source}: graph format version {version!r} is not supported (this nightpipe reads "
+            f"version {GRAPH_FORMAT_VERSION})"
+        )
+    allowed = {"nightpipe_graph", "name", "description", "nodes"}
+    extra = set(d) - allowed
+    if extra:
+        raise GraphError(f"{source}: unknown top-level key(s) {sorted(extra)}; allowed: {sorted(allowed)}")
+    nodes_raw = d.get("nodes")
+    if not isinstance(nodes_raw, list) or not nodes_raw:
+        raise GraphError(f"{source}: 'nodes' must be a non-empty list")
+    nodes = []
+    for i, nd in enumerate(nodes_raw):
+        if not isinstance(nd, dict):
+            raise GraphError(f"{source}: node #{i} must be an object")
+        nid = nd.get("id")
+        label = f"node {nid!r}" if isinstance(nid, str) and nid else f"node #{i}"
+        if not isinstance(nid, str) or not nid:
+            raise GraphError(f"{source}: {label}: 'id' must be a non-empty string")
+        unknown = set(nd) - {"id", "op", "params", "inputs", "enabled"}
+        if unknown:
+            raise GraphError(f"{source}: {label}: unknown key(s) {sorted(unknown)}")
+        op = nd.get("op")
+        if not isinstance(op, str):
+            raise GraphError(f"{source}: {label}: 'op' must be a string")
+        params = nd.get("params", {})
+        if not isinstance(params, dict):
+            raise GraphError(f"{source}: {label}: 'params' must be an object")
+        inputs = nd.get("inputs", [])
+        if isinstance(inputs, str):
+            inputs = [inputs]
+        if not isinstance(inputs, list) or not all(isinstance(x, str) for x in inputs):
+            raise GraphError(f"{source}: {label}: 'inputs' must be a list of node ids")
+        enabled = nd.get("enabled", True)
+        if not isinstance(enabled, bool):
+            raise GraphError(f"{source}: {label}: 'enabled' must be true or false")
+        nodes.append(Node(nid, op, dict(params), list(inputs), enabled))
+    g = Graph(nodes, name=str(d.get("name", "custom")), description=str(d.get("description", "")))
+    try:
+        return g.validate()
+    except GraphError as exc:
+        raise GraphError(f"{source}: {exc}") from None
+
+
+def load_graph(path) -> Graph:
+    """Load and validate a graph JSON file (or the name of a built-in graph, e.g. ``night``)."""
+    if str(path) == "night":
+        return default_graph()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise GraphError(f"cannot read graph file {str(p)!r}: {exc.strerror or exc}") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GraphError(f"{p}:{exc.lineno}:{exc.colno}: invalid JSON: {exc.msg}") from None
+    return validate_graph_dict(d, source=str(p))
+
+
+def save_graph(graph: Graph, path) -> None:
+    """Write *graph* as JSON (validated first)."""
+    graph.validate()
+    Path(path).write_text(graph.to_json() + "\n", encoding="utf-8")

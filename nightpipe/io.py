@@ -1,0 +1,1069 @@
+"""Image I/O through OpenImageIO: XYZV and RGB(A) images in, scene-linear EXRs and display images out.
+
+Reading (:func:`read_image`) turns any image OIIO reads into a :class:`NightImage` whose ``xyzv``
+array is the XYZV contract of DESIGN.md ("The XYZV image"): float32 (H, W, 4), channels X, Y, Z, V
+in absolute units (Y in cd/m², V in scotopic cd/m²).
+
+- XYZV EXRs: channels ``X``, ``Y``, ``Z``, ``V`` found by name (any order), optionally under a layer
+  prefix (``beauty.X``). A file with X, Y, Z but no V gets V estimated (Larson et al. 1997).
+- RGB(A) EXRs from other renderers: the colour space comes from ``colorspace=``, else the file's
+  ``chromaticities`` attribute, else the ``nightpipe:colorspace`` attribute, else Linear Rec.709
+  (with a warning); the absolute scale comes from ``nits=`` (cd/m² per unit), else the
+  ``nightpipe:nits`` attribute, else 1 (no warning when ``nightpipe:units`` is ``cd/m^2``). V is
+  always estimated from XYZ for RGB input, and the result says so.
+- Other formats (TIFF, PNG, JPEG, ...): integer pixels are taken as sRGB-encoded and decoded with
+  the IEC 61966-2-1 curve; float pixels are taken as linear.
+- Multi-part files (``part=`` index or name), multi-layer files, tiled files, half or float
+  pixels, data window ≠ display window (the pixels are the data window; the display window is
+  kept and written back), mip-mapped files (top level only).
+
+Warnings are returned in ``NightImage.warnings`` (and by the writers), never printed.
+
+Writing is atomic: a temporary file in the target folder, then :func:`os.replace`; on any error the
+temporary file is removed and no output exists. Missing parent folders are created. The input file
+(``like.path``) is never overwritten unless ``force=True``.
+
+References
+----------
+- OpenEXR technical introduction (channel naming, layers, chromaticities, data/display window).
+- IEC 61966-2-1:1999 (sRGB transfer function).
+- G. W. Larson, H. Rushmeier, C. Piatko, "A Visibility Matching Tone Reproduction Operator for High
+  Dynamic Range Scenes", IEEE TVCG 3(4), 1997 (V estimated from XYZ; see :mod:`nightpipe.color`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import os
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import OpenImageIO as oiio
+
+from . import color
+
+__all__ = [
+    "ImageIOError",
+    "NightImage",
+    "XYZ_COLORSPACE",
+    "CUSTOM_CHROMATICITIES",
+    "ATTR_UNITS",
+    "ATTR_HISTORY",
+    "ATTR_FOV",
+    "ATTR_NITS",
+    "ATTR_COLORSPACE",
+    "UNITS_ABSOLUTE",
+    "EXR_EXTENSIONS",
+    "DISPLAY_EXTENSIONS",
+    "EXR_COMPRESSIONS",
+    "HALF_MAX",
+    "read_image",
+    "write_exr",
+    "write_display",
+    "is_display_format",
+    "output_kind",
+]
+
+#: Canonical name of the absolute XYZ space of the XYZV contract (see :mod:`nightpipe.color`).
+XYZ_COLORSPACE = color.XYZ_ABSOLUTE
+#: ``NightImage.source_colorspace`` of an RGB file whose chromaticities match no known space.
+CUSTOM_CHROMATICITIES = "custom chromaticities"
+
+#: Header attribute naming the units of the pixel values.
+ATTR_UNITS = "nightpipe:units"
+#: Value of :data:`ATTR_UNITS` for absolute pixels (Y in cd/m², V in scotopic cd/m²).
+UNITS_ABSOLUTE = "cd/m^2"
+#: Header attribute holding the graph (JSON) that produced the image.
+ATTR_HISTORY = "nightpipe:history"
+#: Header attribute holding the horizontal field of view in degrees.
+ATTR_FOV = "nightpipe:fov"
+#: Header attribute of a relative RGB output: cd/m² per unit (read back as the default ``nits``).
+ATTR_NITS = "nightpipe:nits"
+#: Header attribute naming the RGB colour space of an output (a :func:`color.resolve_colorspace` name).
+ATTR_COLORSPACE = "nightpipe:colorspace"
+
+#: File extensions written as scene-linear OpenEXR.
+EXR_EXTENSIONS = (".exr",)
+#: File extensions written as display images, with (default bits, allowed bits).
+DISPLAY_EXTENSIONS: dict[str, tuple[int, tuple[int, ...]]] = {
+    ".png": (8, (8, 16)),
+    ".tif": (16, (8, 16)),
+    ".tiff": (16, (8, 16)),
+    ".jpg": (8, (8,)),
+    ".jpeg": (8, (8,)),
+}
+#: OpenEXR compression methods accepted by :func:`write_exr` (optionally ``name:level``).
+EXR_COMPRESSIONS = (
+    "none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab", "htj2k",
+)
+#: Largest finite half-float value; larger magnitudes become ±inf in a half EXR.
+HALF_MAX = 65504.0
+#: JPEG quality used by :func:`write_display` (0-100).
+JPEG_QUALITY = 95
+
+# Header attributes OIIO manages itself or that describe the file's encoding rather than its
+# content; they are not carried from an input to an output.
+_SKIP_ATTRIBUTES = frozenset(
+    {"compression", "Compression", "CompressionQuality", "name", "type", "version",
+     "chunkCount", "tiles", "channels", "channelNames", "dataWindow", "displayWindow"}
+)
+_SKIP_PREFIXES = ("oiio:", "openexr:", "tiff:", "png:", "jpeg:", "exr:")
+# Attributes the writers set from the image itself; carried ones are dropped before writing.
+_MANAGED_ATTRIBUTES = frozenset({ATTR_UNITS, ATTR_NITS, ATTR_COLORSPACE, ATTR_HISTORY, "chromaticities"})
+
+_XYZ_BASES = ("X", "Y", "Z")
+_RGB_BASES = ("R", "G", "B")
+
+
+class ImageIOError(ValueError):
+    """An image could not be read or written; the message names the file and what is wrong."""
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
+# ---------------------------------------------------------------------------------------------
+# The image record
+
+
+@dataclass(eq=False)
+class NightImage:
+    """An image read by :func:`read_image`: XYZV pixels plus what is needed to write it back.
+
+    Attributes
+    ----------
+    xyzv : ndarray
+        float32 (H, W, 4), C-contiguous: X, Y, Z in cd/m² (Y is luminance), V in scotopic cd/m².
+        The pixels are the file's data window.
+    source_colorspace : str or None
+        None for XYZ(V) input; else the canonical RGB colour-space name
+        (:func:`nightpipe.color.resolve_colorspace`), or :data:`CUSTOM_CHROMATICITIES`.
+    alpha : ndarray or None
+        float32 (H, W) alpha (channel ``A`` of the chosen layer), carried to EXR outputs.
+    extra : dict of str to ndarray
+        The part's other channels by their full names (e.g. ``"T"``, ``"diffuse.R"``), float32
+        (H, W), carried unchanged to EXR outputs.
+    v_estimated : bool
+        True when V was estimated from XYZ (Larson et al. 1997) because the file has none.
+    dtype : {"half", "float"}
+        Pixel type of the input ("half" for half, 8-bit, and mixed half/8-bit inputs).
+    data_window, display_window : tuple of int
+        ``(x, y, width, height)`` of the pixels and of the display window.
+    attributes : dict
+        Header metadata carried to outputs (name → str, int, float or tuple).
+    attribute_types : dict
+        OIIO type of each attribute (e.g. ``"float[8]"``, ``"matrix"``), so it is written back as read.
+    fov_deg : float or None
+        Horizontal field of view in degrees (``nightpipe:fov``).
+    path : str or None
+        The file read.
+    warnings : list of str
+        What the reader assumed or estimated.
+    layer : str
+        Layer prefix of the chosen channel set (``""`` for none).
+    part : int
+        Index of the part (subimage) read.
+    part_name : str or None
+        Name of that part, when the file names it.
+    nits : float
+        cd/m² per unit of the file's RGB or XYZ values (1 for absolute XYZV).
+    rgb_to_xyz : ndarray or None
+        The (3, 3) matrix applied on read (``xyz = rgb @ M.T``, before ``nits``); None for XYZ input.
+    chromaticities : tuple of float or None
+        The file's ``chromaticities`` attribute (8 floats), when it has one.
+    """
+
+    xyzv: np.ndarray
+    source_colorspace: str | None = None
+    alpha: np.ndarray | None = None
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    v_estimated: bool = False
+    dtype: str = "float"
+    data_window: tuple[int, int, int, int] | None = None
+    display_window: tuple[int, int, int, int] | None = None
+    attributes: dict[str, Any] = field(default_factory=dict)
+    attribute_types: dict[str, str] = field(default_factory=dict)
+    fov_deg: float | None = None
+    path: str | None = None
+    warnings: list[str] = field(default_factory=list)
+    layer: str = ""
+    part: int = 0
+    part_name: str | None = None
+    nits: float = 1.0
+    rgb_to_xyz: np.ndarray | None = None
+    chromaticities: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        arr = np.asarray(self.xyzv)
+        if arr.ndim != 3 or arr.shape[2] != 4:
+            raise ValueError(f"NightImage.xyzv: expected shape (H, W, 4), got {arr.shape}")
+        h, w = arr.shape[:2]
+        if self.data_window is None:
+            self.data_window = (0, 0, w, h)
+        if self.display_window is None:
+            self.display_window = tuple(self.data_window)
+        if self.dtype not in ("half", "float"):
+            raise ValueError(f"NightImage.dtype must be 'half' or 'float', got {self.dtype!r}")
+
+    @property
+    def height(self) -> int:
+        """Number of pixel rows (of the data window)."""
+        return int(self.xyzv.shape[0])
+
+    @property
+    def width(self) -> int:
+        """Number of pixel columns (of the data window)."""
+        return int(self.xyzv.shape[1])
+
+    @property
+    def is_xyz(self) -> bool:
+        """True when the input held XYZ(V) channels (not RGB)."""
+        return self.source_colorspace is None
+
+    def with_xyzv(self, xyzv: np.ndarray) -> "NightImage":
+        """A copy of this record with new XYZV pixels (same metadata, alpha and extra channels)."""
+        arr = np.ascontiguousarray(xyzv, dtype=np.float32)
+        return dataclasses.replace(self, xyzv=arr, warnings=list(self.warnings))
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+
+
+@dataclass(frozen=True)
+class _ChannelSet:
+    layer: str            # prefix without the trailing dot; "" for none
+    kind: str             # "XYZ" or "RGB"
+    indices: dict[str, int]  # base name → channel index (X/Y/Z[/V] or R/G/B, plus A when present)
+
+    @property
+    def label(self) -> str:
+        name = repr(self.layer) if self.layer else "(no prefix)"
+        bases = "".join(b for b in ("X", "Y", "Z", "V", "R", "G", "B", "A") if b in self.indices)
+        return f"{name} ({bases})"
+
+
+def _split_channel(name: str) -> tuple[str, str]:
+    layer, dot, base = name.rpartition(".")
+    return (layer, base) if dot else ("", name)
+
+
+def _channel_sets(channelnames: Sequence[str]) -> list[_ChannelSet]:
+    """The usable XYZ(V) and RGB(A) sets of a part, in order of first appearance."""
+    layers: dict[str, dict[str, int]] = {}
+    for i, name in enumerate(channelnames):
+        layer, base = _split_channel(name)
+        layers.setdefault(layer, {}).setdefault(base, i)
+    sets = []
+    for layer, bases in layers.items():
+        # NOTE: a layer holding both X, Y, Z and R, G, B is read as XYZ (the XYZV contract wins).
+        for kind, needed, optional in (("XYZ", _XYZ_BASES, ("V", "A")), ("RGB", _RGB_BASES, ("A",))):
+            if all(b in bases for b in needed):
+                idx = {b: bases[b] for b in needed + optional if b in bases}
+                sets.append(_ChannelSet(layer, kind, idx))
+                break
+    return sets
+
+
+def _grey_set(channelnames: Sequence[str]) -> _ChannelSet | None:
+    """A one- or two-channel image with no layer (grey, grey + alpha), read as R = G = B."""
+    names = list(channelnames)
+    if len(names) == 1 and "." not in names[0]:
+        return _ChannelSet("", "RGB", {"R": 0, "G": 0, "B": 0})
+    if len(names) == 2 and "A" in names and all("." not in n for n in names):
+        i_grey = 1 - names.index("A")
+        return _ChannelSet("", "RGB", {"R": i_grey, "G": i_grey, "B": i_grey, "A": names.index("A")})
+    return None
+
+
+def _part_name(spec: oiio.ImageSpec) -> str | None:
+    for attr in ("oiio:subimagename", "name"):
+        value = spec.get_string_attribute(attr, "")
+        if value:
+            return value
+    return None
+
+
+def _attribute_value(p) -> Any:
+    value = p.value
+    if isinstance(value, list):
+        value = tuple(value)
+    if isinstance(value, np.ndarray):
+        value = tuple(value.reshape(-1).tolist())
+    return value
+
+
+def _carried_attributes(spec: oiio.ImageSpec) -> tuple[dict[str, Any], dict[str, str]]:
+    values: dict[str, Any] = {}
+    types: dict[str, str] = {}
+    for p in spec.extra_attribs:
+        name = p.name
+        if name in _SKIP_ATTRIBUTES or name.startswith(_SKIP_PREFIXES):
+            continue
+        try:
+            value = _attribute_value(p)
+        except Exception:  # noqa: BLE001 - an attribute type the binding cannot express
+            continue
+        if not isinstance(value, (str, int, float, tuple)):
+            continue
+        values[name] = value
+        types[name] = str(p.type)
+    return values, types
+
+
+def _spec_dtype(spec: oiio.ImageSpec, indices: Sequence[int]) -> str:
+    formats = spec.channelformats or ()
+    used = [formats[i] if formats else spec.format for i in indices]
+    small = {oiio.HALF, oiio.UINT8, oiio.INT8}
+    return "half" if all(t.basetype in small for t in used) else "float"
+
+
+def _is_integer_format(spec: oiio.ImageSpec, indices: Sequence[int]) -> bool:
+    formats = spec.channelformats or ()
+    used = [formats[i] if formats else spec.format for i in indices]
+    floats = {oiio.HALF, oiio.FLOAT, oiio.DOUBLE}
+    return not any(t.basetype in floats for t in used)
+
+
+def _srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 sRGB electro-optical transfer function (code values 0..1 → linear)."""
+    e = encoded.astype(np.float32, copy=False)
+    low = e / np.float32(12.92)
+    high = np.power((np.maximum(e, 0.0) + np.float32(0.055)) / np.float32(1.055), np.float32(2.4))
+    return np.where(e <= np.float32(0.04045), low, high).astype(np.float32)
+
+
+def _check_nits(nits: float) -> float:
+    try:
+        value = float(nits)
+    except (TypeError, ValueError):
+        raise ValueError(f"nits must be a positive number (cd/m² per unit), got {nits!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"nits must be a positive finite number (cd/m² per unit), got {nits!r}")
+    return value
+
+
+def _open_input(path: str) -> oiio.ImageInput:
+    if not os.path.exists(path):
+        raise ImageIOError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise ImageIOError(f"{path}: is a directory, not an image")
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        reason = oiio.geterror().strip() or "unknown format or unreadable file"
+        raise ImageIOError(f"{path}: cannot read image: {reason}")
+    return inp
+
+
+def _part_specs(inp: oiio.ImageInput) -> list[oiio.ImageSpec]:
+    specs = []
+    k = 0
+    while inp.seek_subimage(k, 0):
+        specs.append(oiio.ImageSpec(inp.spec()))
+        k += 1
+    return specs
+
+
+def _choose(
+    path: str, specs: list[oiio.ImageSpec], part: int | str | None, layer: str | None
+) -> tuple[int, _ChannelSet]:
+    names = [_part_name(s) for s in specs]
+
+    def describe_parts() -> str:
+        return ", ".join(f"{i}" + (f" {n!r}" if n else "") for i, n in enumerate(names))
+
+    if part is None:
+        candidates = list(range(len(specs)))
+    elif isinstance(part, (int, np.integer)) and not isinstance(part, bool):
+        if not 0 <= int(part) < len(specs):
+            raise ImageIOError(f"{path}: no part {part}; the file has parts {describe_parts()}")
+        candidates = [int(part)]
+    elif isinstance(part, str):
+        matches = [i for i, n in enumerate(names) if n == part]
+        if not matches:
+            raise ImageIOError(f"{path}: no part named {part!r}; the file has parts {describe_parts()}")
+        candidates = matches[:1]
+    else:
+        raise ValueError(f"part must be an index or a name, got {part!r}")
+
+    found_any = []
+    for k in candidates:
+        spec = specs[k]
+        if spec.deep:
+            if part is not None:
+                raise ImageIOError(f"{path}: part {k} holds deep data, which nightpipe cannot read")
+            continue
+        sets = _channel_sets(spec.channelnames)
+        if not sets:
+            grey = _grey_set(spec.channelnames)
+            sets = [grey] if grey is not None else []
+        found_any.append((k, sets))
+        if layer is not None:
+            chosen = [s for s in sets if s.layer == layer]
+            if chosen:
+                return k, chosen[0]
+            continue
+        if len(sets) == 1:
+            return k, sets[0]
+        if len(sets) > 1:
+            listing = ", ".join(s.label for s in sets)
+            where = f" part {k}" if len(specs) > 1 else ""
+            raise ImageIOError(
+                f"{path}:{where} several channel sets, choose one with layer=: {listing}"
+            )
+
+    def channels_of(k: int) -> str:
+        chans = list(specs[k].channelnames)
+        shown = ", ".join(chans[:12]) + (", ..." if len(chans) > 12 else "")
+        return f"part {k}: {shown}" if len(specs) > 1 else shown
+
+    listing = "; ".join(channels_of(k) for k in candidates)
+    if layer is not None:
+        layers = sorted({s.layer or "(no prefix)" for _, sets in found_any for s in sets})
+        avail = ", ".join(repr(x) if x != "(no prefix)" else x for x in layers) or "none"
+        raise ImageIOError(
+            f"{path}: no XYZ(V) or RGB(A) channels under layer {layer!r}; layers with such "
+            f"channels: {avail}"
+        )
+    raise ImageIOError(f"{path}: no XYZ(V) or RGB(A) channel set found (channels: {listing})")
+
+
+def read_image(
+    path: str | os.PathLike,
+    *,
+    layer: str | None = None,
+    part: int | str | None = None,
+    colorspace: str | None = None,
+    nits: float | None = None,
+) -> NightImage:
+    """Read an image as absolute XYZV.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file (OpenEXR, or any format OIIO reads).
+    layer : str, optional
+        Layer prefix of the channel set to read (``"beauty"`` for ``beauty.X``...; ``""`` for
+        un-prefixed channels). By default the part's only XYZ(V) or RGB(A) set; several sets raise
+        :class:`ImageIOError` listing them.
+    part : int or str, optional
+        Part (subimage) index or name. By default the first part holding a usable channel set
+        (with ``layer``: the first part holding that layer).
+    colorspace : str, optional
+        Colour space of RGB input (a :func:`nightpipe.color.resolve_colorspace` name; ``"CIE XYZ
+        (absolute)"`` reads R, G, B as X, Y, Z). Ignored, with a warning, for XYZ channels.
+    nits : float, optional
+        cd/m² per unit of the file's values (RGB or XYZ). By default the ``nightpipe:nits``
+        attribute, else 1 (with a warning unless ``nightpipe:units`` is ``cd/m^2``).
+
+    Returns
+    -------
+    NightImage
+        ``xyzv`` float32 (H, W, 4) C-contiguous, plus alpha, extra channels, windows and metadata.
+
+    Raises
+    ------
+    ImageIOError
+        Missing or unreadable file, no usable channel set, ambiguous layers, unknown part.
+    ValueError
+        Unknown colour-space name or a non-positive ``nits``.
+    """
+    path = os.fspath(path)
+    canonical_cs = color.resolve_colorspace(colorspace) if colorspace is not None else None
+    nits_arg = _check_nits(nits) if nits is not None else None
+    inp = _open_input(path)
+    try:
+        specs = _part_specs(inp)
+        if not specs:
+            raise ImageIOError(f"{path}: the file holds no image")
+        k, chset = _choose(path, specs, part, layer)
+        spec = specs[k]
+        if spec.depth > 1:
+            raise ImageIOError(f"{path}: volume images (depth {spec.depth}) are not supported")
+        if not inp.seek_subimage(k, 0):
+            raise ImageIOError(f"{path}: cannot seek to part {k}: {inp.geterror()}")
+        pixels = inp.read_image(k, 0, 0, spec.nchannels, "float")
+        if pixels is None:
+            reason = inp.geterror().strip() or oiio.geterror().strip() or "read failed"
+            raise ImageIOError(f"{path}: cannot read pixels: {reason}")
+        is_exr = inp.format_name() == "openexr"
+    finally:
+        inp.close()
+    pixels = np.asarray(pixels, dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, np.newaxis]
+    h, w = spec.height, spec.width
+    pixels = pixels.reshape(h, w, spec.nchannels)
+
+    warnings: list[str] = []
+    attributes, attribute_types = _carried_attributes(spec)
+    used_main = [chset.indices[b] for b in (_XYZ_BASES if chset.kind == "XYZ" else _RGB_BASES)]
+    used = sorted(set(chset.indices.values()))
+
+    # Absolute scale.
+    units = spec.get_string_attribute(ATTR_UNITS, "")
+    header_nits = spec.getattribute(ATTR_NITS)
+    if nits_arg is not None:
+        scale = nits_arg
+        if units == UNITS_ABSOLUTE and scale != 1.0:
+            warnings.append(
+                f"{path}: the header says the values are absolute ({ATTR_UNITS}={units}); "
+                f"scaled by nits={scale:g} as asked"
+            )
+    elif isinstance(header_nits, (int, float)) and math.isfinite(header_nits) and header_nits > 0:
+        scale = float(header_nits)
+    else:
+        scale = 1.0
+        if units != UNITS_ABSOLUTE:
+            warnings.append(
+                f"{path}: no absolute scale in the header; assumed 1 cd/m² per unit "
+                f"(give nits= / --nits to set it)"
+            )
+
+    in_place = (
+        chset.kind == "XYZ" and spec.nchannels == 4 and scale == 1.0
+        and [chset.indices.get(b) for b in ("X", "Y", "Z", "V")] == [0, 1, 2, 3]
+    )
+    # The common XYZV case uses OIIO's freshly read buffer as is (no copy).
+    xyzv = pixels if in_place else np.empty((h, w, 4), dtype=np.float32)
+    chroms_attr = spec.getattribute("chromaticities")
+    chromaticities = (
+        tuple(float(c) for c in chroms_attr)
+        if isinstance(chroms_attr, (tuple, list)) and len(chroms_attr) == 8 else None
+    )
+    rgb_to_xyz = None
+    source_cs: str | None = None
+    if chset.kind == "XYZ":
+        if canonical_cs is not None and canonical_cs != XYZ_COLORSPACE:
+            warnings.append(
+                f"{path}: the file holds X, Y, Z channels; colorspace {canonical_cs!r} ignored"
+            )
+        if not in_place:
+            for c, b in enumerate(_XYZ_BASES):
+                np.multiply(pixels[:, :, chset.indices[b]], np.float32(scale), out=xyzv[:, :, c])
+    else:
+        if canonical_cs is not None:
+            source_cs = canonical_cs
+            rgb_to_xyz = color.rgb_to_xyz_matrix(canonical_cs)
+        elif chromaticities is not None:
+            known = color.colorspace_from_chromaticities(chromaticities)
+            if known is not None:
+                source_cs = known
+                rgb_to_xyz = color.rgb_to_xyz_matrix(known)
+            else:
+                source_cs = CUSTOM_CHROMATICITIES
+                rgb_to_xyz = color.chromaticities_to_xyz_matrix(chromaticities)
+                warnings.append(
+                    f"{path}: chromaticities {tuple(round(c, 4) for c in chromaticities)} match no "
+                    f"known colour space; used as given"
+                )
+        else:
+            header_cs = spec.get_string_attribute(ATTR_COLORSPACE, "")
+            try:
+                source_cs = color.resolve_colorspace(header_cs) if header_cs else None
+            except ValueError:
+                warnings.append(f"{path}: unknown {ATTR_COLORSPACE} {header_cs!r} in the header")
+                source_cs = None
+            if source_cs is None:
+                source_cs = "Linear Rec.709 (sRGB)"
+                warnings.append(
+                    f"{path}: no colour space given and no chromaticities in the file; "
+                    f"assumed {source_cs!r} (give colorspace= / --colorspace to set it)"
+                )
+            rgb_to_xyz = color.rgb_to_xyz_matrix(source_cs)
+        rgb = pixels[:, :, [chset.indices[b] for b in _RGB_BASES]]
+        if not is_exr and _is_integer_format(spec, used_main):
+            rgb = _srgb_decode(rgb)
+            warnings.append(f"{path}: integer pixels decoded as sRGB-encoded to linear")
+        M = (np.asarray(rgb_to_xyz, dtype=np.float64) * scale).T.astype(np.float32)
+        xyzv[:, :, :3] = (rgb.reshape(-1, 3) @ M).reshape(h, w, 3)
+        if source_cs == XYZ_COLORSPACE:
+            source_cs = None  # R, G, B held X, Y, Z: written back as XYZV
+            rgb_to_xyz = None
+
+    if in_place:
+        v_estimated = False
+    elif "V" in chset.indices:
+        np.multiply(pixels[:, :, chset.indices["V"]], np.float32(scale), out=xyzv[:, :, 3])
+        v_estimated = False
+    else:
+        xyzv[:, :, 3] = color.estimate_V_Larson1997(xyzv[:, :, :3])
+        v_estimated = True
+        warnings.append(
+            f"{path}: no V channel; scotopic luminance V estimated from XYZ (Larson et al. 1997)"
+        )
+
+    alpha = None
+    if "A" in chset.indices:
+        alpha = np.ascontiguousarray(pixels[:, :, chset.indices["A"]])
+    used_names = set(used)
+    extra = {
+        name: np.ascontiguousarray(pixels[:, :, i])
+        for i, name in enumerate(spec.channelnames)
+        if i not in used_names
+    }
+
+    fov = spec.getattribute(ATTR_FOV)
+    fov_deg = None
+    if fov is not None:
+        try:
+            fov_deg = float(fov)
+        except (TypeError, ValueError):
+            warnings.append(f"{path}: {ATTR_FOV} {fov!r} is not a number; ignored")
+    return NightImage(
+        xyzv=xyzv,
+        source_colorspace=source_cs,
+        alpha=alpha,
+        extra=extra,
+        v_estimated=v_estimated,
+        dtype=_spec_dtype(spec, used),
+        data_window=(spec.x, spec.y, spec.width, spec.height),
+        display_window=(spec.full_x, spec.full_y, spec.full_width, spec.full_height),
+        attributes=attributes,
+        attribute_types=attribute_types,
+        fov_deg=fov_deg,
+        path=path,
+        warnings=warnings,
+        layer=chset.layer,
+        part=k,
+        part_name=_part_name(spec),
+        nits=scale,
+        rgb_to_xyz=rgb_to_xyz,
+        chromaticities=chromaticities,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Output helpers
+
+
+def _extension(path: str) -> str:
+    return os.path.splitext(os.fspath(path))[1].lower()
+
+
+def is_display_format(path: str | os.PathLike) -> bool:
+    """True when *path*'s extension is a display format :func:`write_display` writes (PNG, TIFF, JPEG)."""
+    return _extension(os.fspath(path)) in DISPLAY_EXTENSIONS
+
+
+def output_kind(path: str | os.PathLike) -> str:
+    """``"exr"`` for a scene-linear EXR output, ``"display"`` for PNG/TIFF/JPEG.
+
+    Raises
+    ------
+    ImageIOError
+        For any other extension, naming the supported ones.
+    """
+    path = os.fspath(path)
+    ext = _extension(path)
+    if ext in EXR_EXTENSIONS:
+        return "exr"
+    if ext in DISPLAY_EXTENSIONS:
+        return "display"
+    supported = ", ".join(EXR_EXTENSIONS + tuple(DISPLAY_EXTENSIONS))
+    shown = repr(ext) if ext else "no extension"
+    raise ImageIOError(f"{path}: unsupported output format ({shown}); supported: {supported}")
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+@contextlib.contextmanager
+def _atomic_target(path: str, *, protected: Sequence[str | None], force: bool) -> Iterator[str]:
+    """Yield a temporary file name beside *path*; move it onto *path* only if the block succeeds."""
+    for src in protected:
+        if src and not force and os.path.exists(path) and _same_file(path, src):
+            raise ImageIOError(
+                f"{path}: refusing to overwrite the input file (pass force=True / --force)"
+            )
+    if os.path.isdir(path):
+        raise ImageIOError(f"{path}: is a directory")
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise ImageIOError(f"{path}: cannot create the output folder: {exc.strerror or exc}") from None
+    base = os.path.basename(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{_extension(path)}", dir=folder)
+    except OSError as exc:
+        raise ImageIOError(f"{path}: cannot write in {folder}: {exc.strerror or exc}") from None
+    os.close(fd)
+    try:
+        yield tmp
+        if os.path.exists(path):
+            mode = os.stat(path).st_mode & 0o7777
+        else:
+            mode = 0o666 & ~_UMASK
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def _oiio_write(path: str, tmp: str, spec: oiio.ImageSpec, pixels: np.ndarray) -> None:
+    out = oiio.ImageOutput.create(tmp)
+    if out is None:
+        raise ImageIOError(f"{path}: no writer for this format: {oiio.geterror().strip()}")
+    try:
+        if not out.open(tmp, spec):
+            raise ImageIOError(f"{path}: cannot open for writing: {out.geterror().strip()}")
+        if not out.write_image(pixels):
+            raise ImageIOError(f"{path}: write failed: {out.geterror().strip()}")
+    finally:
+        closed = out.close()
+    if not closed:
+        raise ImageIOError(f"{path}: write failed on close: {out.geterror().strip()}")
+
+
+def _infer_type(value: Any) -> oiio.TypeDesc | None:
+    if isinstance(value, bool):
+        return oiio.TypeInt
+    if isinstance(value, (int, np.integer)):
+        return oiio.TypeInt
+    if isinstance(value, (float, np.floating)):
+        return oiio.TypeFloat
+    if isinstance(value, str):
+        return oiio.TypeString
+    if isinstance(value, (tuple, list)) and value:
+        if all(isinstance(v, (float, int, np.number)) and not isinstance(v, bool) for v in value):
+            base = "int" if all(isinstance(v, (int, np.integer)) for v in value) else "float"
+            return oiio.TypeDesc(f"{base}[{len(value)}]")
+        if all(isinstance(v, str) for v in value):
+            return oiio.TypeDesc(f"string[{len(value)}]")
+    return None
+
+
+def _set_attribute(spec: oiio.ImageSpec, name: str, value: Any, typestr: str | None) -> None:
+    if typestr:
+        try:
+            spec.attribute(name, oiio.TypeDesc(typestr), value)
+            return
+        except Exception:  # noqa: BLE001 - fall back to the value's own type
+            pass
+    td = _infer_type(value)
+    if td is None:
+        raise ValueError(f"attribute {name!r}: cannot store a value of type {type(value).__name__}")
+    if isinstance(value, list):
+        value = tuple(value)
+    spec.attribute(name, td, value)
+
+
+def _check_compression(compression: str) -> str:
+    method = str(compression).split(":", 1)[0].lower()
+    if method not in EXR_COMPRESSIONS:
+        raise ValueError(
+            f"unknown EXR compression {compression!r}; valid: {', '.join(EXR_COMPRESSIONS)}"
+        )
+    return str(compression).lower()
+
+
+def _windows_for(like: NightImage | None, h: int, w: int, warnings: list[str], path: str):
+    if like is None:
+        return (0, 0, w, h), (0, 0, w, h)
+    dw = like.data_window
+    if dw is not None and (dw[3], dw[2]) == (h, w):
+        return tuple(dw), tuple(like.display_window or dw)
+    warnings.append(
+        f"{path}: image size {w}x{h} differs from the input's data window "
+        f"{dw[2]}x{dw[3]}; windows reset to 0,0 {w}x{h}"
+    )
+    return (0, 0, w, h), (0, 0, w, h)
+
+
+# ---------------------------------------------------------------------------------------------
+# EXR output
+
+
+def write_exr(
+    path: str | os.PathLike,
+    image: NightImage | np.ndarray | Mapping[str, np.ndarray],
+    *,
+    like: NightImage | None = None,
+    dtype: str | None = None,
+    compression: str = "piz",
+    history: str | None = None,
+    out_colorspace: str | None = None,
+    attributes: Mapping[str, Any] | None = None,
+    force: bool = False,
+) -> list[str]:
+    """Write a scene-linear OpenEXR, atomically, in the input's representation.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file (``.exr``).
+    image : NightImage, ndarray or mapping
+        A :class:`NightImage`; or an XYZV array (H, W, 4) in absolute units, with the metadata,
+        alpha and extra channels of ``like``; or a mapping channel name → (H, W) array written as
+        given (no colour conversion, no units attribute).
+    like : NightImage, optional
+        Where the header, layer, colour space, alpha, extra channels and windows come from
+        (default: ``image`` itself when it is a NightImage). Its ``path`` is protected from
+        being overwritten.
+    dtype : {"half", "float"}, optional
+        Pixel type; default the input's (``like.dtype``), else "float".
+    compression : str
+        OpenEXR compression (:data:`EXR_COMPRESSIONS`, optionally ``"name:level"``), default "piz".
+    history : str, optional
+        Stored as the ``nightpipe:history`` attribute (the graph JSON that ran).
+    out_colorspace : str, optional
+        Colour space of the output; default the input's: XYZV input gives X, Y, Z, V (absolute,
+        ``nightpipe:units`` = ``cd/m^2``); RGB input gives R, G, B in its colour space divided by
+        its ``nits``. An RGB name converts to that space; ``"CIE XYZ (absolute)"`` writes XYZV.
+    attributes : mapping, optional
+        More header attributes (name → str, int, float or sequence of numbers); they win over
+        carried ones.
+    force : bool
+        Allow overwriting ``like.path``.
+
+    Returns
+    -------
+    list of str
+        Warnings (values beyond the half-float range, windows reset).
+
+    Raises
+    ------
+    ImageIOError
+        The target is the input (without ``force``), the folder is not writable, or OIIO fails;
+        no output file exists afterwards.
+    ValueError
+        Bad shapes, dtype, compression, colour-space name or channel-name clashes.
+    """
+    path = os.fspath(path)
+    warnings: list[str] = []
+    if isinstance(image, NightImage):
+        like = image if like is None else like
+        xyzv = image.xyzv
+        raw = None
+    elif isinstance(image, Mapping):
+        raw = dict(image)
+        xyzv = None
+    else:
+        xyzv = image
+        raw = None
+    if dtype is None:
+        dtype = like.dtype if like is not None else "float"
+    if dtype not in ("half", "float"):
+        raise ValueError(f"dtype must be 'half' or 'float', got {dtype!r}")
+    compression = _check_compression(compression)
+
+    if raw is not None:
+        if not raw:
+            raise ValueError("write_exr: no channels to write")
+        arrays = [np.asarray(a) for a in raw.values()]
+        shapes = {a.shape for a in arrays}
+        if len(shapes) != 1 or arrays[0].ndim != 2:
+            raise ValueError(f"write_exr: channels must all be (H, W) of one shape, got {sorted(shapes)}")
+        names = [str(n) for n in raw]
+        h, w = arrays[0].shape
+        pixels = np.empty((h, w, len(arrays)), dtype=np.float32)
+        for c, a in enumerate(arrays):
+            pixels[:, :, c] = a
+        mode = "raw"
+    else:
+        arr = np.asarray(xyzv)
+        if arr.ndim != 3 or arr.shape[2] != 4:
+            raise ValueError(f"write_exr: expected an XYZV array of shape (H, W, 4), got {arr.shape}")
+        h, w = arr.shape[:2]
+        target = (
+            color.resolve_colorspace(out_colorspace) if out_colorspace is not None
+            else (like.source_colorspace if like is not None else None)
+        )
+        if target == XYZ_COLORSPACE:
+            target = None
+        prefix = f"{like.layer}." if like is not None and like.layer else ""
+        carry = like is not None and like.xyzv.shape[:2] == (h, w)
+        if like is not None and not carry and (like.alpha is not None or like.extra):
+            warnings.append(
+                f"{path}: image size {w}x{h} differs from the input's {like.width}x{like.height}; "
+                f"alpha and extra channels not written"
+            )
+        alpha = like.alpha if carry else None
+        extra = like.extra if carry else {}
+        if target is None:
+            main_names = [prefix + b for b in ("X", "Y", "Z", "V")]
+            main = arr
+            n_main = 4
+        else:
+            if like is not None and target == like.source_colorspace and like.rgb_to_xyz is not None:
+                to_rgb = np.linalg.inv(np.asarray(like.rgb_to_xyz, dtype=np.float64))
+            else:
+                to_rgb = color.xyz_to_rgb_matrix(target)
+            scale = like.nits if like is not None else 1.0
+            main_names = [prefix + b for b in _RGB_BASES]
+            main = None
+            n_main = 3
+            to_rgb_T = (to_rgb / scale).T.astype(np.float32)
+        names = main_names + ([prefix + "A"] if alpha is not None else []) + list(extra)
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ValueError(f"write_exr: channel names clash: {', '.join(dup)}")
+        if main is not None and len(names) == 4 and main.dtype == np.float32 and main.flags["C_CONTIGUOUS"]:
+            pixels = main  # handed to OIIO read-only: no copy needed
+        else:
+            pixels = np.empty((h, w, len(names)), dtype=np.float32)
+        if main is not None:
+            if pixels is not main:
+                pixels[:, :, :4] = main
+        else:
+            xyz = np.ascontiguousarray(arr[:, :, :3], dtype=np.float32).reshape(-1, 3)
+            pixels[:, :, :3] = (xyz @ to_rgb_T).reshape(h, w, 3)
+        c = n_main
+        if alpha is not None:
+            pixels[:, :, c] = alpha
+            c += 1
+        for a in extra.values():
+            pixels[:, :, c] = a
+            c += 1
+        mode = "xyz" if target is None else "rgb"
+
+    data_window, display_window = _windows_for(like, h, w, warnings, path)
+    spec = oiio.ImageSpec(w, h, len(names), oiio.HALF if dtype == "half" else oiio.FLOAT)
+    spec.channelnames = tuple(names)
+    spec.x, spec.y = int(data_window[0]), int(data_window[1])
+    spec.full_x, spec.full_y = int(display_window[0]), int(display_window[1])
+    spec.full_width, spec.full_height = int(display_window[2]), int(display_window[3])
+    if like is not None:
+        for name, value in like.attributes.items():
+            if name in _MANAGED_ATTRIBUTES:
+                continue
+            _set_attribute(spec, name, value, like.attribute_types.get(name))
+        if like.fov_deg is not None:
+            spec.attribute(ATTR_FOV, float(like.fov_deg))
+    if mode == "xyz":
+        spec.attribute(ATTR_UNITS, UNITS_ABSOLUTE)
+    elif mode == "rgb":
+        scale = like.nits if like is not None else 1.0
+        if scale == 1.0:
+            spec.attribute(ATTR_UNITS, UNITS_ABSOLUTE)
+        else:
+            spec.attribute(ATTR_NITS, float(scale))
+        if target == CUSTOM_CHROMATICITIES:
+            spec.attribute("chromaticities", oiio.TypeDesc("float[8]"), tuple(like.chromaticities))
+        else:
+            cs = color.COLORSPACES[target]
+            spec.attribute(ATTR_COLORSPACE, target)
+            spec.attribute(
+                "chromaticities", oiio.TypeDesc("float[8]"),
+                (*cs.red, *cs.green, *cs.blue, *cs.white),
+            )
+    if history is not None:
+        spec.attribute(ATTR_HISTORY, str(history))
+    for name, value in (attributes or {}).items():
+        _set_attribute(spec, str(name), value, None)
+    spec.attribute("compression", compression)
+
+    if dtype == "half":
+        over = 0
+        # Two reductions first; the (slower) count only when something does exceed the range.
+        flat = pixels.reshape(-1)
+        if flat.size and (np.fmax.reduce(flat) > HALF_MAX or np.fmin.reduce(flat) < -HALF_MAX):
+            with np.errstate(invalid="ignore"):
+                over = int(np.count_nonzero(np.abs(pixels) > HALF_MAX))
+        if over:
+            warnings.append(
+                f"{path}: {over} values exceed the half-float range (±{HALF_MAX:g}) and are "
+                f"stored as ±inf; write dtype='float' to keep them"
+            )
+    with _atomic_target(path, protected=[like.path if like is not None else None], force=force) as tmp:
+        _oiio_write(path, tmp, spec, pixels)
+    return warnings
+
+
+# ---------------------------------------------------------------------------------------------
+# Display output
+
+
+def write_display(
+    path: str | os.PathLike,
+    rgb_encoded: np.ndarray,
+    *,
+    like: NightImage | None = None,
+    bits: int | None = None,
+    history: str | None = None,
+    force: bool = False,
+) -> list[str]:
+    """Write display code values (0..1) as PNG, TIFF or JPEG, atomically.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file; the format comes from the extension (:data:`DISPLAY_EXTENSIONS`).
+    rgb_encoded : ndarray
+        (H, W, 3) display-encoded values; clipped to [0, 1] (the count is reported) and quantised
+        with rounding. Written as is (no data window).
+    like : NightImage, optional
+        The input image; its ``path`` is protected from being overwritten.
+    bits : {8, 16}, optional
+        Bits per sample: PNG 8 (default) or 16, TIFF 16 (default) or 8, JPEG 8 (quality 95).
+    history : str, optional
+        Stored as the ``nightpipe:history`` attribute where the format keeps it.
+    force : bool
+        Allow overwriting ``like.path``.
+
+    Returns
+    -------
+    list of str
+        Warnings (values clipped).
+
+    Raises
+    ------
+    ImageIOError
+        Unknown extension, unsupported bits, NaN values, unwritable target, the input as target.
+    ValueError
+        An array that is not (H, W, 3).
+    """
+    path = os.fspath(path)
+    ext = _extension(path)
+    if ext not in DISPLAY_EXTENSIONS:
+        supported = ", ".join(DISPLAY_EXTENSIONS)
+        raise ImageIOError(f"{path}: not a display format ({ext or 'no extension'}); supported: {supported}")
+    default_bits, allowed = DISPLAY_EXTENSIONS[ext]
+    bits = default_bits if bits is None else int(bits)
+    if bits not in allowed:
+        raise ImageIOError(f"{path}: {bits}-bit {ext} not supported; allowed: {allowed}")
+    arr = np.asarray(rgb_encoded)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ValueError(f"write_display: expected display RGB of shape (H, W, 3), got {arr.shape}")
+    arr = arr.astype(np.float32, copy=False)
+    n_nan = int(np.count_nonzero(np.isnan(arr)))
+    if n_nan:
+        raise ImageIOError(f"{path}: {n_nan} NaN values in the display image; nothing written")
+    warnings = []
+    clipped = int(np.count_nonzero((arr < 0.0) | (arr > 1.0)))
+    if clipped:
+        warnings.append(
+            f"{path}: {clipped} of {arr.size} values outside [0, 1] clipped "
+            f"({100.0 * clipped / arr.size:.3g} %)"
+        )
+    maxcode = (1 << bits) - 1
+    np_type, oiio_type = (np.uint8, oiio.UINT8) if bits == 8 else (np.uint16, oiio.UINT16)
+    codes = np.rint(np.clip(arr, 0.0, 1.0) * np.float32(maxcode)).astype(np_type)
+    h, w = codes.shape[:2]
+    spec = oiio.ImageSpec(w, h, 3, oiio_type)
+    spec.channelnames = _RGB_BASES
+    if ext in (".jpg", ".jpeg"):
+        spec.attribute("Compression", f"jpeg:{JPEG_QUALITY}")
+    if history is not None:
+        spec.attribute(ATTR_HISTORY, str(history))
+    with _atomic_target(path, protected=[like.path if like is not None else None], force=force) as tmp:
+        _oiio_write(path, tmp, spec, codes)
+    return warnings

@@ -1,0 +1,99 @@
+"""Contrast-based scale factor — Ward 1994, used by Jensen et al. 2001 §3.4.
+
+Reference: G. Ward, "A contrast-based scalefactor for luminance display", Graphics Gems IV,
+Academic Press 1994, pp. 415-421. Jensen et al. 2001 §3.4 apply it as the final tone mapping.
+
+Display luminance ``L_d = m · L_w`` with
+
+    m = [ (1.219 + (L_dmax / 2)^0.4) / (1.219 + L_wa^0.4) ]^2.5
+
+``L_wa`` is the world adaptation luminance (cd/m²), ``L_dmax`` the display's maximum luminance
+(cd/m²). The stage returns display-relative values, ``L_d / L_dmax`` (1.0 = the display's white).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._common import as_xyzv
+
+__all__ = [
+    "L_DMAX_DEFAULT_CD_M2",
+    "L_WA_FLOOR_CD_M2",
+    "adaptation_luminance_logaverage",
+    "scale_factor_Ward1994",
+    "tonemap_Ward1994",
+    "clipped_pixel_count",
+]
+
+#: Default maximum display luminance, cd/m² (a typical SDR monitor; Ward 1994 used 100).
+L_DMAX_DEFAULT_CD_M2 = 100.0
+#: Adaptation luminance used when an image has no positive pixel at all, cd/m² (deep starlight level).
+L_WA_FLOOR_CD_M2 = 1e-6
+
+
+def adaptation_luminance_logaverage(Y_cd_m2) -> float:
+    """Log-average (geometric mean) luminance of the positive, finite pixels, cd/m².
+
+    Zero, negative and non-finite pixels are left out (a star field is mostly black; a zero would
+    send the log-average to 0). An image with no positive pixel gives :data:`L_WA_FLOOR_CD_M2`.
+    """
+    Y = np.asarray(Y_cd_m2, dtype=np.float32).reshape(-1)
+    good = Y[np.isfinite(Y) & (Y > 0)]
+    if good.size == 0:
+        return L_WA_FLOOR_CD_M2
+    return float(np.exp(np.mean(np.log(good.astype(np.float64)))))
+
+
+def scale_factor_Ward1994(L_wa_cd_m2, L_dmax_cd_m2=L_DMAX_DEFAULT_CD_M2):
+    """Ward's contrast-based scale factor m (display cd/m² per world cd/m²).
+
+    Examples
+    --------
+    >>> round(scale_factor_Ward1994(1.0, 100.0), 3)   # ((1.219 + 50^0.4) / 2.219)^2.5
+    12.026
+    """
+    L_wa = np.asarray(L_wa_cd_m2, dtype=np.float64)
+    if np.any(~np.isfinite(L_wa)) or np.any(L_wa < 0):
+        raise ValueError(f"ward: L_wa must be a finite luminance ≥ 0 cd/m², got {L_wa_cd_m2}")
+    if not (np.isfinite(L_dmax_cd_m2) and L_dmax_cd_m2 > 0):
+        raise ValueError(f"ward: L_dmax must be a positive luminance in cd/m², got {L_dmax_cd_m2}")
+    m = ((1.219 + (L_dmax_cd_m2 / 2.0) ** 0.4) / (1.219 + L_wa**0.4)) ** 2.5
+    return float(m) if m.ndim == 0 else m
+
+
+def tonemap_Ward1994(
+    xyzv,
+    *,
+    L_dmax_cd_m2: float = L_DMAX_DEFAULT_CD_M2,
+    L_wa_cd_m2: float | None = None,
+) -> np.ndarray:
+    """Scale an absolute XYZV image to display-relative values with Ward's factor.
+
+    Parameters
+    ----------
+    xyzv : array_like, (H, W, 4)
+        Absolute XYZV (cd/m²). Not modified.
+    L_dmax_cd_m2 : float
+        Maximum display luminance (default 100 cd/m²).
+    L_wa_cd_m2 : float, optional
+        World adaptation luminance; default the log-average of Y
+        (:func:`adaptation_luminance_logaverage`).
+
+    Returns
+    -------
+    ndarray, float32 (H, W, 4)
+        ``xyzv · m / L_dmax``: display-relative XYZ (Y = 1 is the display's white) and V scaled alike.
+        Values above 1 clip on the display; count them with :func:`clipped_pixel_count`.
+    """
+    src = as_xyzv(xyzv)
+    if L_wa_cd_m2 is None:
+        L_wa_cd_m2 = adaptation_luminance_logaverage(src[..., 1])
+    m = scale_factor_Ward1994(L_wa_cd_m2, L_dmax_cd_m2)
+    return (src * np.float32(m / L_dmax_cd_m2)).astype(np.float32, copy=False)
+
+
+def clipped_pixel_count(display_relative_xyzv) -> int:
+    """Number of pixels whose display-relative luminance exceeds 1 (they clip on the display)."""
+    arr = np.asarray(display_relative_xyzv)
+    return int(np.count_nonzero(arr[..., 1] > 1.0))

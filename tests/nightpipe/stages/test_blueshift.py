@@ -1,0 +1,90 @@
+"""Blue shift (Jensen et al. 2001 §3.1): literal values computed by hand from the paper's equations."""
+
+import numpy as np
+import pytest
+
+from nightpipe.stages.blueshift import blueshift_Jensen2001, mesopic_weight_Jensen2001
+
+
+def px(X, Y, Z, V):
+    return np.array([[[X, Y, Z, V]]], np.float32)
+
+
+# (Y in cd/m², V) for a flat-spectrum white (x = y = 1/3) and the expected output X, Y, Z.
+# s = 3u² − 2u³, u = (log10 Y + 2)/2.6; x' = (1 − s)·0.25 + s/3; Y' = 0.4468 (1 − s) V + s Y.
+CASES = [
+    # Y = 1e-3: fully scotopic, s = 0: x = y = 0.25, Y' = 0.4468 · 2e-3.
+    (1e-3, 2e-3, 0.0, (8.936e-4, 8.936e-4, 1.7872e-3)),
+    # Y = 0.1: u = 1/2.6, s = 0.3299954.
+    (0.1, 0.2, 0.3299954, (0.0928712, 0.0928712, 0.1489290)),
+    # Y = 1: u = 2/2.6, s = 0.8648157.
+    (1.0, 2.0, 0.8648157, (0.9856164, 0.9856164, 1.0890417)),
+    # Y = 10: photopic, s = 1: unchanged.
+    (10.0, 20.0, 1.0, (10.0, 10.0, 10.0)),
+]
+
+
+@pytest.mark.parametrize("Y,V,s,expected", CASES)
+def test_literal_values(Y, V, s, expected):
+    assert float(mesopic_weight_Jensen2001(Y)) == pytest.approx(s, abs=1e-6)
+    out = blueshift_Jensen2001(px(Y, Y, Y, V))
+    np.testing.assert_allclose(out[0, 0, :3], expected, rtol=1e-5)
+    assert out[0, 0, 3] == pytest.approx(V)  # V passes through
+
+
+def test_scotopic_pixel_has_the_night_blue_chromaticity():
+    out = blueshift_Jensen2001(px(3e-4, 2e-4, 1e-4, 5e-4))  # a red pixel at night
+    X, Y, Z = out[0, 0, :3]
+    assert X / (X + Y + Z) == pytest.approx(0.25, abs=1e-6)
+    assert Y / (X + Y + Z) == pytest.approx(0.25, abs=1e-6)
+
+
+def test_strength_zero_is_identity_and_half_is_between():
+    rng = np.random.default_rng(1)
+    img = (10.0 ** rng.uniform(-4, 2, (8, 9, 4))).astype(np.float32)
+    np.testing.assert_allclose(blueshift_Jensen2001(img, strength=0.0), img, rtol=1e-6)
+    full = blueshift_Jensen2001(img)
+    half = blueshift_Jensen2001(img, strength=0.5)
+    lo = np.minimum(full[..., 1], img[..., 1]) * (1 - 1e-5)
+    hi = np.maximum(full[..., 1], img[..., 1]) * (1 + 1e-5)
+    assert np.all((half[..., 1] >= lo) & (half[..., 1] <= hi))
+
+
+def test_custom_target_chromaticity():
+    out = blueshift_Jensen2001(px(1e-3, 1e-3, 1e-3, 2e-3), xb=0.2, yb=0.22)
+    X, Y, Z = out[0, 0, :3]
+    assert X / (X + Y + Z) == pytest.approx(0.2, abs=1e-6)
+    assert Y / (X + Y + Z) == pytest.approx(0.22, abs=1e-6)
+
+
+def test_zero_negative_nan_and_inf_give_finite_output():
+    img = np.array([[[0, 0, 0, 0], [-1, -1, -1, -1], [0, 0, 0, 1e-3], [1e-30, 0, 0, 0]]], np.float32)
+    out = blueshift_Jensen2001(img)
+    assert np.all(np.isfinite(out))
+    # A black pixel with scotopic light takes the night blue at Y = 0.4468 V.
+    assert out[0, 2, 1] == pytest.approx(0.4468e-3)
+
+
+def test_input_not_modified_and_dtype():
+    img = np.full((4, 4, 4), 1e-2, np.float32)
+    before = img.copy()
+    out = blueshift_Jensen2001(img)
+    assert out.dtype == np.float32 and out.shape == img.shape
+    np.testing.assert_array_equal(img, before)
+
+
+def test_weight_is_monotone_and_bounded():
+    Y = np.logspace(-4, 2, 500)
+    s = mesopic_weight_Jensen2001(Y)
+    assert np.all(np.diff(s) >= 0) and s[0] == 0 and s[-1] == 1
+
+
+@pytest.mark.parametrize("bad", [dict(strength=1.5), dict(strength=-0.1), dict(xb=0.7, yb=0.5)])
+def test_bad_parameters(bad):
+    with pytest.raises(ValueError):
+        blueshift_Jensen2001(px(1, 1, 1, 1), **bad)
+
+
+def test_shape_error_names_expected_shape():
+    with pytest.raises(ValueError, match=r"\(H, W, 4\)"):
+        blueshift_Jensen2001(np.zeros((4, 4, 3), np.float32))
