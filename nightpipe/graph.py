@@ -356,7 +356,8 @@ class Graph:
 
     def validate(self) -> "Graph":
         """Check ops, parameters, inputs and acyclicity; raise :class:`GraphError` naming the node."""
-        ids = [n.id for n in self.nodes]
+        if not any(n.op == "read" for n in self.nodes):
+            raise GraphError(f"graph {self.name!r} has no read node")
         seen = set()
         for n in self.nodes:
             if not isinstance(n.id, str) or not n.id:
@@ -385,9 +386,6 @@ class Graph:
                         f"node {n.id!r}: input {i!r} is display-encoded; only a write node may follow it"
                     )
         self.topological_order()
-        if not any(n.op == "read" for n in self.nodes):
-            raise GraphError(f"graph {self.name!r} has no read node")
-        del ids
         return self
 
     def topological_order(self) -> list[Node]:

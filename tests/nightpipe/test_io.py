@@ -573,3 +573,39 @@ def test_output_kind_and_is_display_format():
         nio.output_kind("x.bmp")
     with pytest.raises(nio.ImageIOError, match="no extension"):
         nio.output_kind("noext")
+
+
+def test_custom_chromaticities_are_used_and_written_back(tmp_path):
+    chroms = (0.70, 0.30, 0.20, 0.75, 0.14, 0.05, 0.3127, 0.3290)  # no known space
+    rgb = np.array([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.25, 0.5, 2.0]]], np.float32)
+    p = make_exr(tmp_path / "c.exr", {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]},
+                 attrs={"chromaticities": chroms, **ABS})
+    img = nio.read_image(p)
+    assert img.source_colorspace == nio.CUSTOM_CHROMATICITIES
+    assert any("match no known colour space" in w for w in img.warnings)
+    expected = rgb[0] @ color.chromaticities_to_xyz_matrix(chroms).T
+    np.testing.assert_allclose(img.xyzv[0, :, :3], expected, rtol=1e-5, atol=1e-7)
+    out = tmp_path / "c_out.exr"
+    nio.write_exr(out, img)
+    got, spec = read_raw(out)
+    np.testing.assert_allclose(np.stack([got[c] for c in "RGB"], -1), rgb, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(spec.getattribute("chromaticities"), chroms, atol=1e-6)
+
+
+def test_colorspace_is_ignored_with_a_warning_for_xyz_channels(tmp_path):
+    X = ramp()
+    p = make_exr(tmp_path / "x.exr", {"X": X, "Y": X, "Z": X, "V": X}, attrs=ABS)
+    img = nio.read_image(p, colorspace="ACEScg")
+    assert img.source_colorspace is None
+    np.testing.assert_array_equal(img.xyzv[..., 0], X)
+    assert any("ignored" in w for w in img.warnings)
+
+
+def test_empty_layer_name_selects_unprefixed_channels(tmp_path):
+    chans = {"R": ramp(), "G": ramp(), "B": ramp(), "diffuse.R": ramp(offset=5),
+             "diffuse.G": ramp(offset=5), "diffuse.B": ramp(offset=5)}
+    p = make_exr(tmp_path / "aov.exr", chans, attrs=ABS)
+    with pytest.raises(nio.ImageIOError, match=r"\(no prefix\).*'diffuse'"):
+        nio.read_image(p)
+    img = nio.read_image(p, layer="")
+    assert img.layer == "" and set(img.extra) == {"diffuse.R", "diffuse.G", "diffuse.B"}

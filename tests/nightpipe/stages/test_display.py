@@ -1,0 +1,56 @@
+"""Display encoding through OCIO and the §3.5 viewing gamma: literal code values."""
+
+import numpy as np
+import pytest
+
+from nightpipe.color import rgb_to_xyz_matrix
+from nightpipe.stages.display import GAMMA_PRESETS, display_encode, resolve_gamma
+
+
+def grey(Y):
+    return np.array([[[Y, Y, Y, Y]]], np.float32)  # equal-energy white: the XYZ white convention
+
+
+def test_white_maps_to_code_value_one_on_every_display():
+    for d in ("sRGB", "Rec.1886", "Display P3"):
+        np.testing.assert_allclose(display_encode(grey(1.0), display=d)[0, 0], 1.0, atol=2e-4)
+
+
+def test_srgb_mid_grey():
+    # sRGB: 1.055 · 0.18^(1/2.4) − 0.055 = 0.461356
+    np.testing.assert_allclose(display_encode(grey(0.18))[0, 0], 0.461356, atol=2e-4)
+
+
+def test_rec1886_is_gamma_2_4():
+    np.testing.assert_allclose(display_encode(grey(0.5), display="Rec.1886")[0, 0], 0.5 ** (1 / 2.4), atol=2e-4)
+
+
+def test_projected_gamma():
+    # 0.18^1.5 = 0.0763675; sRGB-encoded: 0.306242
+    np.testing.assert_allclose(display_encode(grey(0.18), gamma="projected")[0, 0], 0.306242, atol=2e-4)
+    np.testing.assert_allclose(display_encode(grey(0.18), gamma=1.5)[0, 0], 0.306242, atol=2e-4)
+
+
+def test_srgb_red_on_display_p3():
+    # The sRGB red primary shown on Display P3: (0.9175, 0.2003, 0.1386) (P3 code values).
+    red = np.zeros((1, 1, 4), np.float32)
+    red[0, 0, :3] = rgb_to_xyz_matrix("Linear Rec.709 (sRGB)") @ [1.0, 0.0, 0.0]
+    np.testing.assert_allclose(display_encode(red, display="Display P3")[0, 0], [0.9175, 0.2003, 0.1386], atol=1e-3)
+
+
+def test_monotone_clipped_and_finite():
+    Y = np.concatenate([[np.nan, -1.0, 0.0], np.logspace(-4, 1, 100)]).astype(np.float32)
+    img = np.stack([Y, Y, Y, Y], -1)[None]
+    out = display_encode(img)
+    assert np.all(np.isfinite(out)) and out.min() >= 0 and out.max() <= 1
+    g = out[0, 3:, 1]
+    assert np.all(np.diff(g) >= -1e-6)
+
+
+def test_presets_and_errors():
+    assert GAMMA_PRESETS["print"] == 1.1 and GAMMA_PRESETS["projected"] == 1.5
+    assert resolve_gamma("1.2") == 1.2
+    with pytest.raises(ValueError, match="print"):
+        resolve_gamma("cinema")
+    with pytest.raises(ValueError, match="sRGB"):
+        display_encode(grey(0.5), display="CRT-9000")
