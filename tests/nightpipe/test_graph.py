@@ -109,7 +109,7 @@ def base(nodes):
         ([{"id": "r", "op": "read"}, {"id": "r", "op": "ward", "inputs": ["r"]}], r"duplicate node id"),
         ([{"id": "r", "op": "read"}, {"id": "d", "op": "display", "inputs": ["r"]},
           {"id": "w", "op": "ward", "inputs": ["d"]}], r"display-encoded"),
-        ([{"id": "w", "op": "ward", "inputs": []}], r"missing input"),
+        ([{"id": "w", "op": "ward", "inputs": []}], r"no read node"),
     ],
 )
 def test_invalid_graphs_name_the_node(nodes, match):
