@@ -64,6 +64,7 @@ __all__ = [
     "HALF_MAX",
     "read_image",
     "write_exr",
+    "write_xyzv_exr",
     "write_display",
     "is_display_format",
     "output_kind",
@@ -114,7 +115,9 @@ _SKIP_ATTRIBUTES = frozenset(
 )
 _SKIP_PREFIXES = ("oiio:", "openexr:", "tiff:", "png:", "jpeg:", "exr:")
 # Attributes the writers set from the image itself; carried ones are dropped before writing.
-_MANAGED_ATTRIBUTES = frozenset({ATTR_UNITS, ATTR_NITS, ATTR_COLORSPACE, ATTR_HISTORY, "chromaticities"})
+_MANAGED_ATTRIBUTES = frozenset(
+    {ATTR_UNITS, ATTR_NITS, ATTR_COLORSPACE, ATTR_HISTORY, "chromaticities"}
+)
 
 _XYZ_BASES = ("X", "Y", "Z")
 _RGB_BASES = ("R", "G", "B")
@@ -163,7 +166,8 @@ class NightImage:
     attributes : dict
         Header metadata carried to outputs (name → str, int, float or tuple).
     attribute_types : dict
-        OIIO type of each attribute (e.g. ``"float[8]"``, ``"matrix"``), so it is written back as read.
+        OIIO type (``TypeDesc``) of each attribute, so it is written back as read; an attribute
+        without an entry is written with the type its value implies.
     fov_deg : float or None
         Horizontal field of view in degrees (``nightpipe:fov``).
     path : str or None
@@ -182,6 +186,8 @@ class NightImage:
         The (3, 3) matrix applied on read (``xyz = rgb @ M.T``, before ``nits``); None for XYZ input.
     chromaticities : tuple of float or None
         The file's ``chromaticities`` attribute (8 floats), when it has one.
+    channel_names : tuple of str
+        All channel names of the part read, as OIIO lists them.
     """
 
     xyzv: np.ndarray
@@ -193,7 +199,7 @@ class NightImage:
     data_window: tuple[int, int, int, int] | None = None
     display_window: tuple[int, int, int, int] | None = None
     attributes: dict[str, Any] = field(default_factory=dict)
-    attribute_types: dict[str, str] = field(default_factory=dict)
+    attribute_types: dict[str, Any] = field(default_factory=dict)
     fov_deg: float | None = None
     path: str | None = None
     warnings: list[str] = field(default_factory=list)
@@ -203,6 +209,7 @@ class NightImage:
     nits: float = 1.0
     rgb_to_xyz: np.ndarray | None = None
     chromaticities: tuple[float, ...] | None = None
+    channel_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         arr = np.asarray(self.xyzv)
@@ -304,9 +311,9 @@ def _attribute_value(p) -> Any:
     return value
 
 
-def _carried_attributes(spec: oiio.ImageSpec) -> tuple[dict[str, Any], dict[str, str]]:
+def _carried_attributes(spec: oiio.ImageSpec) -> tuple[dict[str, Any], dict[str, oiio.TypeDesc]]:
     values: dict[str, Any] = {}
-    types: dict[str, str] = {}
+    types: dict[str, oiio.TypeDesc] = {}
     for p in spec.extra_attribs:
         name = p.name
         if name in _SKIP_ATTRIBUTES or name.startswith(_SKIP_PREFIXES):
@@ -318,7 +325,7 @@ def _carried_attributes(spec: oiio.ImageSpec) -> tuple[dict[str, Any], dict[str,
         if not isinstance(value, (str, int, float, tuple)):
             continue
         values[name] = value
-        types[name] = str(p.type)
+        types[name] = oiio.TypeDesc(p.type)
     return values, types
 
 
@@ -641,6 +648,7 @@ def read_image(
         nits=scale,
         rgb_to_xyz=rgb_to_xyz,
         chromaticities=chromaticities,
+        channel_names=tuple(spec.channelnames),
     )
 
 
@@ -653,7 +661,7 @@ def _extension(path: str) -> str:
 
 
 def is_display_format(path: str | os.PathLike) -> bool:
-    """True when *path*'s extension is a display format :func:`write_display` writes (PNG, TIFF, JPEG)."""
+    """True when *path* has a display extension :func:`write_display` writes (PNG, TIFF, JPEG)."""
     return _extension(os.fspath(path)) in DISPLAY_EXTENSIONS
 
 
@@ -751,13 +759,15 @@ def _infer_type(value: Any) -> oiio.TypeDesc | None:
     return None
 
 
-def _set_attribute(spec: oiio.ImageSpec, name: str, value: Any, typestr: str | None) -> None:
-    if typestr:
-        try:
-            spec.attribute(name, oiio.TypeDesc(typestr), value)
-            return
-        except Exception:  # noqa: BLE001 - fall back to the value's own type
-            pass
+def _set_attribute(spec: oiio.ImageSpec, name: str, value: Any, typedesc: Any = None) -> None:
+    if typedesc is not None:
+        td = oiio.TypeDesc(typedesc)
+        if td.basetype != oiio.UNKNOWN:
+            try:
+                spec.attribute(name, td, value)
+                return
+            except Exception:  # noqa: BLE001 - fall back to the value's own type
+                pass
     td = _infer_type(value)
     if td is None:
         raise ValueError(f"attribute {name!r}: cannot store a value of type {type(value).__name__}")
@@ -802,6 +812,7 @@ def write_exr(
     history: str | None = None,
     out_colorspace: str | None = None,
     attributes: Mapping[str, Any] | None = None,
+    nits: float | None = None,
     force: bool = False,
 ) -> list[str]:
     """Write a scene-linear OpenEXR, atomically, in the input's representation.
@@ -831,6 +842,10 @@ def write_exr(
     attributes : mapping, optional
         More header attributes (name → str, int, float or sequence of numbers); they win over
         carried ones.
+    nits : float, optional
+        cd/m² per unit of an RGB output (the RGB values are the absolute ones divided by it);
+        default ``like.nits`` (the input's scale), else 1. Pass 1 for values that are not in
+        cd/m² (e.g. display-relative). Not used for XYZV output.
     force : bool
         Allow overwriting ``like.path``.
 
@@ -842,12 +857,17 @@ def write_exr(
     Raises
     ------
     ImageIOError
-        The target is the input (without ``force``), the folder is not writable, or OIIO fails;
-        no output file exists afterwards.
+        The extension is not ``.exr``, the target is the input (without ``force``), the folder
+        is not writable, or OIIO fails; no output file exists afterwards.
     ValueError
         Bad shapes, dtype, compression, colour-space name or channel-name clashes.
     """
     path = os.fspath(path)
+    if output_kind(path) != "exr":
+        raise ImageIOError(
+            f"{path}: write_exr writes OpenEXR ({', '.join(EXR_EXTENSIONS)}); use write_display "
+            f"for {', '.join(DISPLAY_EXTENSIONS)}"
+        )
     warnings: list[str] = []
     if isinstance(image, NightImage):
         like = image if like is None else like
@@ -864,6 +884,7 @@ def write_exr(
     if dtype not in ("half", "float"):
         raise ValueError(f"dtype must be 'half' or 'float', got {dtype!r}")
     compression = _check_compression(compression)
+    out_nits = _check_nits(nits) if nits is not None else (like.nits if like is not None else 1.0)
 
     if raw is not None:
         if not raw:
@@ -871,7 +892,9 @@ def write_exr(
         arrays = [np.asarray(a) for a in raw.values()]
         shapes = {a.shape for a in arrays}
         if len(shapes) != 1 or arrays[0].ndim != 2:
-            raise ValueError(f"write_exr: channels must all be (H, W) of one shape, got {sorted(shapes)}")
+            raise ValueError(
+                f"write_exr: channels must all be (H, W) of one shape, got {sorted(shapes)}"
+            )
         names = [str(n) for n in raw]
         h, w = arrays[0].shape
         pixels = np.empty((h, w, len(arrays)), dtype=np.float32)
@@ -907,16 +930,16 @@ def write_exr(
                 to_rgb = np.linalg.inv(np.asarray(like.rgb_to_xyz, dtype=np.float64))
             else:
                 to_rgb = color.xyz_to_rgb_matrix(target)
-            scale = like.nits if like is not None else 1.0
             main_names = [prefix + b for b in _RGB_BASES]
             main = None
             n_main = 3
-            to_rgb_T = (to_rgb / scale).T.astype(np.float32)
+            to_rgb_T = (to_rgb / out_nits).T.astype(np.float32)
         names = main_names + ([prefix + "A"] if alpha is not None else []) + list(extra)
         if len(set(names)) != len(names):
             dup = sorted({n for n in names if names.count(n) > 1})
             raise ValueError(f"write_exr: channel names clash: {', '.join(dup)}")
-        if main is not None and len(names) == 4 and main.dtype == np.float32 and main.flags["C_CONTIGUOUS"]:
+        if (main is not None and len(names) == 4 and main.dtype == np.float32
+                and main.flags["C_CONTIGUOUS"]):
             pixels = main  # handed to OIIO read-only: no copy needed
         else:
             pixels = np.empty((h, w, len(names)), dtype=np.float32)
@@ -945,17 +968,19 @@ def write_exr(
         for name, value in like.attributes.items():
             if name in _MANAGED_ATTRIBUTES:
                 continue
-            _set_attribute(spec, name, value, like.attribute_types.get(name))
+            try:
+                _set_attribute(spec, name, value, like.attribute_types.get(name))
+            except (ValueError, TypeError) as exc:
+                warnings.append(f"{path}: header attribute {name!r} not carried over ({exc})")
         if like.fov_deg is not None:
             spec.attribute(ATTR_FOV, float(like.fov_deg))
     if mode == "xyz":
         spec.attribute(ATTR_UNITS, UNITS_ABSOLUTE)
     elif mode == "rgb":
-        scale = like.nits if like is not None else 1.0
-        if scale == 1.0:
+        if out_nits == 1.0:
             spec.attribute(ATTR_UNITS, UNITS_ABSOLUTE)
         else:
-            spec.attribute(ATTR_NITS, float(scale))
+            spec.attribute(ATTR_NITS, float(out_nits))
         if target == CUSTOM_CHROMATICITIES:
             spec.attribute("chromaticities", oiio.TypeDesc("float[8]"), tuple(like.chromaticities))
         else:
@@ -986,6 +1011,28 @@ def write_exr(
     with _atomic_target(path, protected=[like.path if like is not None else None], force=force) as tmp:
         _oiio_write(path, tmp, spec, pixels)
     return warnings
+
+
+def write_xyzv_exr(
+    path: str | os.PathLike,
+    xyzv: np.ndarray,
+    *,
+    attributes: Mapping[str, Any] | None = None,
+    dtype: str = "float",
+    compression: str = "piz",
+    history: str | None = None,
+    force: bool = False,
+) -> list[str]:
+    """Write an absolute XYZV array (H, W, 4) as channels X, Y, Z, V with no input to copy from.
+
+    A shorthand for ``write_exr(path, xyzv, like=None, ...)``: ``nightpipe:units`` is
+    ``cd/m^2``, windows are ``(0, 0, W, H)``; ``attributes`` adds header metadata (e.g.
+    ``{"nightpipe:fov": 45.0}``). Returns the warnings of :func:`write_exr`.
+    """
+    return write_exr(
+        path, xyzv, like=None, dtype=dtype, compression=compression, history=history,
+        attributes=attributes, force=force,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1035,7 +1082,9 @@ def write_display(
     ext = _extension(path)
     if ext not in DISPLAY_EXTENSIONS:
         supported = ", ".join(DISPLAY_EXTENSIONS)
-        raise ImageIOError(f"{path}: not a display format ({ext or 'no extension'}); supported: {supported}")
+        raise ImageIOError(
+            f"{path}: not a display format ({ext or 'no extension'}); supported: {supported}"
+        )
     default_bits, allowed = DISPLAY_EXTENSIONS[ext]
     bits = default_bits if bits is None else int(bits)
     if bits not in allowed:

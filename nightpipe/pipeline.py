@@ -86,7 +86,7 @@ def grade_file(
 
     t_start = time.perf_counter()
     input_path, output_path = str(input_path), str(output_path)
-    display_out = io.is_display_format(output_path)
+    display_out = io.output_kind(output_path) == "display"  # a bad extension fails before any work
     if no_clobber and Path(output_path).exists():
         raise io.ImageIOError(f"{output_path}: output exists and --no-clobber was given")
     g, notes = _prepare_graph_for_output(graph if graph is not None else default_graph(), display_out)
@@ -115,14 +115,16 @@ def grade_file(
 
             warnings.append("graph has no display node: encoding for sRGB")
             out = display_encode(out)
-        io.write_display(output_path, out, like=img, force=force)
+        warnings += io.write_display(output_path, out, like=img, force=force)
     else:
         attrs = {"nightpipe:graph": g.name, "nightpipe:version": __version__}
+        out_nits = None
         if any(n.op == "ward" and n.enabled for n in g.nodes):
+            out_nits = 1.0  # display-relative: the input's cd/m² scale no longer applies
             attrs["nightpipe:units"] = "display-relative (1.0 = L_dmax)"
             ward = next(n for n in g.nodes if n.op == "ward" and n.enabled)
             attrs["nightpipe:ldmax"] = float(ward.resolved_params()["ldmax"])
-        io.write_exr(
+        warnings += io.write_exr(
             output_path,
             out,
             like=img,
@@ -132,6 +134,7 @@ def grade_file(
             force=force,
             out_colorspace=out_colorspace,
             attributes=attrs,
+            nits=out_nits,
         )
     t_write = time.perf_counter() - t0
     return GradeReport(

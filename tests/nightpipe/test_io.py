@@ -87,7 +87,8 @@ def test_xyzv_channels_found_by_name_in_any_order(tmp_path):
 
 def test_layer_prefix_is_found_and_other_channels_are_extra(tmp_path):
     T = ramp(offset=7)
-    chans = {"beauty.X": ramp(), "beauty.Y": ramp(offset=1), "beauty.Z": ramp(offset=2), "beauty.V": ramp(offset=3), "T": T}
+    chans = {f"beauty.{c}": ramp(offset=i) for i, c in enumerate("XYZV")}
+    chans["T"] = T
     p = make_exr(tmp_path / "l.exr", chans, attrs=ABS)
     img = nio.read_image(p)
     assert img.layer == "beauty"
@@ -215,7 +216,8 @@ def test_png_is_decoded_from_srgb(tmp_path):
 
 def test_tiled_file(tmp_path):
     X = np.random.default_rng(1).random((20, 24), dtype=np.float32)
-    p = make_exr(tmp_path / "t.exr", {"X": X, "Y": X + 1, "Z": X + 2, "V": X + 3}, tile=(16, 16), attrs=ABS)
+    chans = {"X": X, "Y": X + 1, "Z": X + 2, "V": X + 3}
+    p = make_exr(tmp_path / "t.exr", chans, tile=(16, 16), attrs=ABS)
     img = nio.read_image(p)
     np.testing.assert_array_equal(img.xyzv[..., 0], X)
     np.testing.assert_array_equal(img.xyzv[..., 3], X + 3)
@@ -335,8 +337,8 @@ def test_metadata_history_units_and_fov_are_written(tmp_path):
 
 
 def test_xyzv_layer_and_extra_channels_are_written_back(tmp_path):
-    chans = {"beauty.X": ramp(), "beauty.Y": ramp(offset=1), "beauty.Z": ramp(offset=2), "beauty.V": ramp(offset=3),
-             "beauty.A": np.ones((3, 5), np.float32), "T": ramp(offset=9)}
+    chans = {f"beauty.{c}": ramp(offset=i) for i, c in enumerate("XYZV")}
+    chans.update({"beauty.A": np.ones((3, 5), np.float32), "T": ramp(offset=9)})
     p = make_exr(tmp_path / "l.exr", chans, attrs=ABS)
     img = nio.read_image(p)
     out = tmp_path / "l_out.exr"
@@ -609,3 +611,51 @@ def test_empty_layer_name_selects_unprefixed_channels(tmp_path):
         nio.read_image(p)
     img = nio.read_image(p, layer="")
     assert img.layer == "" and set(img.extra) == {"diffuse.R", "diffuse.G", "diffuse.B"}
+
+
+def test_write_xyzv_exr_and_output_nits(tmp_path):
+    xyzv = np.random.default_rng(5).random((3, 4, 4), dtype=np.float32)
+    out = tmp_path / "chart.exr"
+    nio.write_xyzv_exr(out, xyzv, attributes={"nightpipe:fov": 30.0})
+    img = nio.read_image(out)
+    np.testing.assert_array_equal(img.xyzv, xyzv)
+    assert img.warnings == [] and img.fov_deg == 30.0 and img.dtype == "float"
+    assert img.channel_names == ("X", "Y", "Z", "V")
+    # RGB output with nits=20: values are the absolute ones / 20, and the header records it.
+    nio.write_exr(tmp_path / "rel.exr", img, out_colorspace="lin_rec709", nits=20.0)
+    got, spec = read_raw(tmp_path / "rel.exr")
+    rgb_abs = xyzv[..., :3] @ color.xyz_to_rgb_matrix("lin_rec709").T
+    np.testing.assert_allclose(got["G"], rgb_abs[..., 1] / 20.0, rtol=1e-5, atol=1e-6)
+    assert spec.get_float_attribute("nightpipe:nits") == 20.0
+    np.testing.assert_allclose(nio.read_image(tmp_path / "rel.exr").xyzv[..., :3], xyzv[..., :3],
+                               rtol=1e-4, atol=1e-6)
+
+
+def test_typed_header_attributes_keep_their_types(tmp_path):
+    p = str(tmp_path / "typed.exr")
+    spec = oiio.ImageSpec(2, 2, 4, "half")
+    spec.channelnames = ("X", "Y", "Z", "V")
+    m = tuple(float(i) for i in range(16))
+    spec.attribute("worldToCamera", oiio.TypeMatrix44, m)
+    spec.attribute("smpte:TimeCode", oiio.TypeTimeCode, (0x01020304, 0))
+    spec.attribute("nightpipe:ints", oiio.TypeDesc("int[3]"), (1, 2, 3))  # EXR stores a v3i
+    out = oiio.ImageOutput.create(p)
+    out.open(p, spec)
+    out.write_image(np.ones((2, 2, 4), np.float32))
+    out.close()
+    img = nio.read_image(p)
+    assert nio.write_exr(tmp_path / "typed_out.exr", img) == []
+    _, got = read_raw(tmp_path / "typed_out.exr")
+    types = {a.name: str(a.type) for a in got.extra_attribs}
+    assert types["worldToCamera"] == "matrix" and types["smpte:TimeCode"] == "timecode"
+    assert tuple(got.getattribute("worldToCamera")) == m
+    assert tuple(got.getattribute("nightpipe:ints")) == (1, 2, 3)
+
+
+def test_write_exr_rejects_other_extensions(tmp_path):
+    xyzv = np.ones((2, 2, 4), np.float32)
+    with pytest.raises(nio.ImageIOError, match=r"x\.webpx.*\.exr.*\.png"):
+        nio.write_exr(tmp_path / "x.webpx", xyzv)
+    with pytest.raises(nio.ImageIOError, match="write_display"):
+        nio.write_exr(tmp_path / "x.png", xyzv)
+    assert os.listdir(tmp_path) == []

@@ -1,0 +1,148 @@
+"""The `nightpipe` command as a user runs it: grade, info, doctor, errors and exit codes."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nightpipe import io
+from nightpipe.cli import main, parse_stage_args
+from nightpipe.pipeline import expand_frames, frame_path
+
+NIGHTPIPE = [sys.executable, "-m", "nightpipe.cli"]
+
+
+def write_chart(path, shape=(48, 64), fov=30.0, Y=3e-3):
+    rng = np.random.default_rng(0)
+    img = np.empty((*shape, 4), np.float32)
+    base = Y * (1 + 0.3 * rng.standard_normal(shape)).clip(0.1)
+    img[..., 0] = 0.95 * base
+    img[..., 1] = base
+    img[..., 2] = 1.1 * base
+    img[..., 3] = 2.2 * base
+    img[10, 10] = [50, 50, 50, 100]
+    io.write_xyzv_exr(path, img, attributes={"nightpipe:fov": fov, "nightpipe:units": "cd/m^2"})
+    return img
+
+
+def run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_grade_default_graph_png_and_exr(tmp_path, capsys):
+    src = tmp_path / "in.exr"
+    write_chart(src)
+    code, _, err = run([ "grade", str(src), "-o", str(tmp_path / "out.png")], capsys)
+    assert code == 0, err
+    png = io.read_image(str(tmp_path / "out.png"))
+    assert png.xyzv.shape[:2] == (48, 64)
+    code, _, err = run(["grade", str(src), "-o", str(tmp_path / "out.exr")], capsys)
+    assert code == 0, err
+    out = io.read_image(str(tmp_path / "out.exr"))
+    hist = json.loads(out.attributes["nightpipe:history"])
+    assert [n["op"] for n in hist["nodes"]] == ["read", "blueshift", "detail", "glare", "ward", "display", "write"]
+    assert out.attributes["nightpipe:units"].startswith("display-relative")
+
+
+def test_stage_chain_runs_exactly_those_stages(tmp_path, capsys):
+    from nightpipe.stages.blueshift import blueshift_Jensen2001
+    from nightpipe.stages.ward import tonemap_Ward1994
+
+    src = tmp_path / "in.exr"
+    img = write_chart(src)
+    dst = tmp_path / "o.exr"
+    code, _, err = run(["grade", str(src), "--blueshift:strength=0.8", "--ward:ldmax=80:lwa=0.05",
+                        "-o", str(dst), "-d", "float"], capsys)
+    assert code == 0, err
+    got = io.read_image(str(dst)).xyzv
+    ref = tonemap_Ward1994(blueshift_Jensen2001(io.read_image(str(src)).xyzv, strength=0.8),
+                           L_dmax_cd_m2=80, L_wa_cd_m2=0.05)
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-7)
+
+
+def test_parse_stage_args():
+    assert parse_stage_args(["--glare:psf=scotopic", "--detail"]) == [("glare", {"psf": "scotopic"}), ("detail", {})]
+
+
+@pytest.mark.parametrize(
+    "args,code,match",
+    [
+        (["grade", "{src}", "--sharpen", "-o", "{dst}"], 2, "unknown option or stage '--sharpen'"),
+        (["grade", "{src}", "--ward:ldmx=3", "-o", "{dst}"], 2, "unknown modifier 'ldmx'"),
+        (["grade", "{src}", "--ward:ldmax=bright", "-o", "{dst}"], 2, "expects float"),
+        (["grade", "{src}"], 2, "Missing option"),
+        (["grade", "{tmp}/missing.exr", "-o", "{dst}"], 1, "missing.exr"),
+        (["grade", "{src}", "-o", "{src}"], 1, "input"),
+        (["grade", "{src}", "-o", "{tmp}/x.webpx"], 1, "png"),
+    ],
+)
+def test_errors_are_one_line_with_exit_codes(tmp_path, capsys, args, code, match):
+    src = tmp_path / "in.exr"
+    write_chart(src)
+    before = src.read_bytes()
+    fmt = {"src": str(src), "dst": str(tmp_path / "o.png"), "tmp": str(tmp_path)}
+    got, _, err = run([a.format(**fmt) for a in args], capsys)
+    assert got == code
+    lines = [l for l in err.strip().splitlines() if l]
+    assert len(lines) == 1 and lines[0].startswith("nightpipe: error: "), err
+    assert match.lower() in lines[0].lower()
+    assert "Traceback" not in err
+    assert src.read_bytes() == before  # the input is never modified
+    assert not (tmp_path / "o.png").exists()  # no partial output
+
+
+def test_no_clobber_and_force(tmp_path, capsys):
+    src = tmp_path / "in.exr"
+    write_chart(src)
+    dst = tmp_path / "o.png"
+    dst.write_bytes(b"keep me")
+    code, _, err = run(["grade", str(src), "--no-clobber", "-o", str(dst)], capsys)
+    assert code == 1 and "no-clobber" in err and dst.read_bytes() == b"keep me"
+
+
+def test_missing_fov_warns(tmp_path, capsys):
+    src = tmp_path / "in.exr"
+    img = np.full((16, 16, 4), 1e-3, np.float32)
+    io.write_xyzv_exr(src, img, attributes={"nightpipe:units": "cd/m^2"})
+    code, _, err = run(["grade", str(src), "--blueshift", "-o", str(tmp_path / "o.exr")], capsys)
+    assert code == 0 and "assuming 45°" in err
+
+
+def test_frames(tmp_path, capsys):
+    for f in (1, 2, 3):
+        write_chart(tmp_path / f"shot.{f:04d}.exr", shape=(16, 24))
+    code, _, err = run(["grade", str(tmp_path / "shot.####.exr"), "--frames", "1-3", "-j", "1",
+                        "--blueshift", "--ward", "-o", str(tmp_path / "g.####.png")], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.glob("g.*.png")) == ["g.0001.png", "g.0002.png", "g.0003.png"]
+    assert expand_frames("1001-1005x2,1010") == [1001, 1003, 1005, 1010]
+    assert frame_path("a.####.exr", 7) == "a.0007.exr" and frame_path("a.%03d.exr", 7) == "a.007.exr"
+
+
+def test_info_json_and_text(tmp_path, capsys):
+    src = tmp_path / "in.exr"
+    write_chart(src, Y=3e-3)
+    code, out, err = run(["info", str(src), "--json"], capsys)
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["width"] == 64 and d["height"] == 48 and d["fov_deg"] == 30.0
+    assert d["share"]["scotopic"] > 0.9  # Y ≈ 3e-3 cd/m²
+    assert d["units"] == "cd/m^2"
+    code, out, _ = run(["info", str(src)], capsys)
+    assert "scotopic" in out and "log-average" in out
+
+
+def test_version_doctor_and_subprocess_entry(tmp_path):
+    r = subprocess.run(NIGHTPIPE + ["--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and "0.1.0" in r.stdout
+    r = subprocess.run(NIGHTPIPE + ["doctor"], capture_output=True, text=True)
+    assert r.returncode == 0 and "openimageio" in r.stdout and "OCIO" in r.stdout
+    r = subprocess.run(NIGHTPIPE + ["grade", str(tmp_path / "nope.exr"), "-o", str(tmp_path / "x.png")],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and r.stderr.startswith("nightpipe: error:") and "Traceback" not in r.stderr
