@@ -138,3 +138,16 @@ def test_input_array_not_modified():
     before = x.copy()
     chain_graph(["blueshift", "ward"]).run(x, fov_deg=30)
     np.testing.assert_array_equal(x, before)
+
+
+def test_schema_file_lists_the_registry_ops_and_examples_load():
+    from pathlib import Path
+
+    from nightpipe.graph import OPS
+
+    root = Path(__file__).resolve().parents[2]
+    schema = json.loads((root / "nightpipe" / "schema" / "graph.schema.json").read_text())
+    assert set(schema["properties"]["nodes"]["items"]["properties"]["op"]["enum"]) == set(OPS)
+    for p in sorted((root / "examples" / "graphs").glob("*.json")):
+        g = load_graph(p)
+        assert g.name == p.stem

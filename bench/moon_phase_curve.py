@@ -1,0 +1,166 @@
+"""Rendered Moon vs the measured lunar phase curve, the paper's eq. 1, and a lunar-month strip.
+
+Prints, for phase angles 0-180°, the V magnitude of the rendered Moon (the solid-angle integral of
+``render_stub.moon`` disk images, waxing and waning, at mean distance, outside the atmosphere)
+against the measured curve m(α) = −12.73 + 0.026|α| + 4e-9 α⁴ (Krisciunas & Schaefer 1991, after
+Allen) and against the paper's eq. 1, with errors; the full-Moon illuminance; timings of the disk
+integral against a full-resolution render measured in the same run. Writes ``moon_month.png`` (a strip
+of rendered Moons through a lunar month, two exposures) into the folder given as argument.
+
+    .venv/bin/python bench/moon_phase_curve.py OUT_DIR            # report + PNG
+    .venv/bin/python bench/moon_phase_curve.py OUT_DIR --fit      # also refit MOON_ALBEDO_SCALE
+
+Display encoding of the PNG is our own (the grade's display stage is not used): XYZ → linear sRGB
+(IEC 61966-2-1 matrix), one exposure for the whole strip so that the 99.5th percentile of Y over all
+Moons maps to 1, clip, sRGB transfer function, 8 bits. The second row is 300× brighter to show
+earthshine on the dark side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from render_stub import moon, spectra  # noqa: E402
+
+XYZ_TO_LINEAR_SRGB = np.array([[3.2404542, -1.5371385, -0.4985314],
+                               [-0.9692660, 1.8760108, 0.0415560],
+                               [0.0556434, -0.2040259, 1.0572252]])
+SYNODIC_MONTH_D = 29.530589
+PERIGEE_KM = 356500.0  # a close perigee (they range over about 356,400-370,400 km)
+
+
+def magnitude(alpha: float, waxing: bool, distance_km: float = moon.MOON_MEAN_DISTANCE_KM) -> float:
+    return moon.moon_magnitude_v(**moon.simple_moon_geometry(alpha, waxing=waxing, distance_km=distance_km))
+
+
+def eq1_magnitude(alpha: float) -> float:
+    e = moon.moon_irradiance_Jensen2001(alpha, moon.MOON_MEAN_DISTANCE_KM)
+    return float(-2.5 * np.log10(spectra.spectrum_to_xyzv(e)[1] / moon.E_V0_LUX))
+
+
+def fit(alphas: np.ndarray) -> None:
+    print("# fit: minimax in magnitude over waxing and waning curves, 10-150 deg, mean distance "
+          "(least squares shown for comparison)")
+    t0, k0 = moon.MOON_T_RENDER, moon.MOON_ALBEDO_SCALE
+    for t in (0.10, 0.12, 0.15):
+        moon.MOON_T_RENDER, moon.MOON_ALBEDO_SCALE = t, 1.0
+        moon._irradiance_cached.cache_clear()
+        model = np.array([[magnitude(a, w) for a in alphas] for w in (True, False)])
+        meas = moon.moon_magnitude_KrisciunasSchaefer1991(alphas)
+        diff = meas[None, :] - model
+        off = 0.5 * float(diff.max() + diff.min())
+        off_ls = float(np.mean(diff))
+        err, err_ls = model + off - meas[None, :], model + off_ls - meas[None, :]
+        print(f"t = {t:.2f}: MOON_ALBEDO_SCALE = {10 ** (-0.4 * off):.4f}, worst |error| = "
+              f"{np.abs(err).max():.3f} mag, rms = {np.sqrt(np.mean(err ** 2)):.3f} mag "
+              f"(least squares: scale {10 ** (-0.4 * off_ls):.4f}, worst {np.abs(err_ls).max():.3f} mag)")
+    moon.MOON_T_RENDER, moon.MOON_ALBEDO_SCALE = t0, k0
+    moon._irradiance_cached.cache_clear()
+
+
+def strip(out_dir: pathlib.Path, size_px: int = 160, frames: int = 10) -> pathlib.Path:
+    import OpenImageIO as oiio
+
+    days = (np.arange(frames) + 0.5) * SYNODIC_MONTH_D / frames
+    tiles = []
+    for day in days:
+        elong = 360.0 * day / SYNODIC_MONTH_D           # Moon - Sun elongation, 0 at new Moon
+        waxing = elong < 180.0
+        alpha = 180.0 - (elong if waxing else 360.0 - elong)
+        g = moon.simple_moon_geometry(alpha, waxing=waxing)
+        tiles.append(moon.moon_disk_xyzv(size_px, fov_deg=0.6, **g))
+    xyz = np.concatenate(tiles, axis=1)[..., :3].astype(np.float64)
+    scale = 1.0 / np.percentile(xyz[..., 1][xyz[..., 1] > 0], 99.5)
+    rows = []
+    for gain in (1.0, 300.0):
+        rgb = np.clip(xyz @ XYZ_TO_LINEAR_SRGB.T * scale * gain, 0.0, 1.0)
+        enc = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
+        rows.append(enc)
+    img = np.ascontiguousarray((np.concatenate(rows, axis=0) * 255.0 + 0.5).astype(np.uint8))
+    path = out_dir / "moon_month.png"
+    spec = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.UINT8)
+    out = oiio.ImageOutput.create(str(path))
+    if out is None or not out.open(str(path), spec):
+        raise SystemExit(f"cannot write {path}: {oiio.geterror()}")
+    out.write_image(img)
+    out.close()
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out_dir", type=pathlib.Path)
+    ap.add_argument("--fit", action="store_true", help="refit MOON_ALBEDO_SCALE for t = 0.10/0.12/0.15")
+    args = ap.parse_args(argv)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+
+    fit_alphas = np.arange(10.0, 151.0, 5.0)
+    if args.fit:
+        fit(fit_alphas)
+
+    print(f"# MOON_ALBEDO_SCALE = {moon.MOON_ALBEDO_SCALE}, MOON_T_RENDER = {moon.MOON_T_RENDER}, "
+          f"g = {moon.HAPKE_G}; mean distance {moon.MOON_MEAN_DISTANCE_KM:.0f} km, Sun at 1 au")
+    print(f"{'alpha':>6} {'waxing':>8} {'waning':>8} {'mean':>8} {'measured':>9} {'err':>7} "
+          f"{'eq.1':>8} {'eq.1 err':>9}")
+    alphas = np.array([0, 1, 2, 3, 5, 7, 10, 15, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110, 120, 130, 140,
+                       150, 160, 170], dtype=float)
+    rows = []
+    for a in alphas:
+        mw, mn = magnitude(a, True), magnitude(a, False)
+        mm = -2.5 * np.log10(0.5 * (10 ** (-0.4 * mw) + 10 ** (-0.4 * mn)))
+        meas = float(moon.moon_magnitude_KrisciunasSchaefer1991(a))
+        m1 = eq1_magnitude(a)
+        rows.append((a, mw, mn, mm, meas, m1))
+        print(f"{a:6.0f} {mw:8.3f} {mn:8.3f} {mm:8.3f} {meas:9.3f} {mm - meas:+7.3f} {m1:8.3f} {m1 - meas:+9.3f}")
+    r = np.array(rows)
+    inrange = (r[:, 0] >= 10) & (r[:, 0] <= 150)
+    worst = np.max(np.abs(np.concatenate([r[inrange, 1] - r[inrange, 4], r[inrange, 2] - r[inrange, 4]])))
+    small = r[:, 0] < 10
+    print(f"worst |rendered - measured|, waxing or waning, 10-150 deg: {worst:.3f} mag")
+    print(f"rendered - measured below 10 deg (mean of waxing/waning): "
+          + ", ".join(f"{a:.0f}: {mm - me:+.3f}" for a, _, _, mm, me, _ in r[small]))
+    print(f"eq. 1 - measured, 10-150 deg: {np.min(r[inrange, 5] - r[inrange, 4]):+.3f} .. "
+          f"{np.max(r[inrange, 5] - r[inrange, 4]):+.3f} mag")
+
+    g = moon.simple_moon_geometry(0.0)
+    e_mean = moon.moon_illuminance_lux(**g)
+    e_peri = moon.moon_illuminance_lux(**{**g, "distance_km": PERIGEE_KM})
+    e_eq1 = float(spectra.spectrum_to_xyzv(moon.moon_irradiance_Jensen2001(0.0, moon.MOON_MEAN_DISTANCE_KM))[1])
+    print(f"full Moon (alpha = 0) illuminance outside the atmosphere: {e_mean:.3f} lux at mean distance, "
+          f"{e_peri:.3f} lux at {PERIGEE_KM:.0f} km; measured curve: "
+          f"{moon.E_V0_LUX * 10 ** (0.4 * 12.73):.3f} lux; eq. 1: {e_eq1:.3f} lux")
+    es = moon.earth_irradiance_at_moon(0.0, moon.MOON_MEAN_DISTANCE_KM)
+    print(f"full-Earth illuminance at the Moon: {spectra.spectrum_to_xyzv(es)[1]:.2f} lux")
+    for a in (150.0, 170.0):
+        gg = moon.simple_moon_geometry(a)
+        with_es = moon.moon_illuminance_lux(**gg)
+        no_es = moon.moon_illuminance_lux(**gg, earthshine=False)
+        print(f"earthshine share of the Moon's light at alpha = {a:.0f}: {(with_es - no_es) / with_es:.1%}")
+
+    # Timing: the cached-free disk integral vs a 1024 px render, same run.
+    moon._irradiance_cached.cache_clear()
+    t = time.perf_counter()
+    n = 20
+    for k in range(n):
+        moon.moon_illuminance_lux(**{**g, "phase_angle_deg": 30.0 + k * 0.01, "sub_solar_lon_deg": 30.0 + k * 0.01})
+    t_int = (time.perf_counter() - t) / n
+    t = time.perf_counter()
+    moon.moon_disk_xyzv(1024, **moon.simple_moon_geometry(30.0))
+    t_full = time.perf_counter() - t
+    print(f"timing: moon_illuminance_lux (128 px, uncached) {t_int * 1e3:.1f} ms; "
+          f"moon_disk_xyzv 1024 px {t_full * 1e3:.0f} ms; ratio {t_full / t_int:.0f}x")
+
+    path = strip(args.out_dir)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,639 @@
+"""The Moon: albedo map, Hapke-Lommel-Seeliger BRDF, earthshine, disk images and moonlight (paper §2.1).
+
+One model serves both the Moon's appearance and the light it sheds: :func:`render_moon_disk` ray-
+traces a sphere per pixel (perspective, limb supersampled), lit by the Sun (ASTM G-173 spectrum ×
+albedo map × spectral tilt × BRDF) and by the Earth (earthshine); the Moon's irradiance at the
+observer (:func:`moon_spectral_irradiance`, :func:`moon_illuminance_lux`, :func:`moon_magnitude_v`)
+is the integral of that image over solid angle.
+
+Frames and conventions
+----------------------
+- Selenographic coordinates: latitude β (north +), longitude λ (east +, toward Mare Crisium),
+  0/0 = the mean sub-Earth point. Body frame: x toward (0°, 0°), y toward (0°, +90°E), z north.
+- Image: row 0 at the top; lunar north's projection points ``axis_angle_deg`` counter-clockwise from
+  image up. With north up, selenographic east (Mare Crisium) is on the right, as seen from the Earth.
+- Angles in degrees, distances in km (keyword arguments, so the caller can glue astro results).
+
+Calibration (documented deviations from the paper, measured by ``bench/moon_phase_curve.py``)
+--------------------------------------------------------------------------------------------
+- ``MOON_T_RENDER = 0.12`` instead of the paper's t = 0.1, and the albedo map scaled by
+  ``MOON_ALBEDO_SCALE = 4.437``: see those constants.
+
+References
+----------
+- Jensen, H. W. et al. (2001). A Physically-Based Night Sky Model. SIGGRAPH, §2.1, eqs. 1-5.
+- Hapke, B. W. (1963). A theoretical photometric function for the lunar surface. JGR 68(15), 4571.
+- Krisciunas, K., Schaefer, B. E. (1991). A model of the brightness of moonlight. PASP 103, 1033
+  (lunar V magnitude vs phase angle, after Allen).
+- NASA GSFC Moon Fact Sheet (nssdc.gsfc.nasa.gov/planetary/factsheet/moonfact.html): visual
+  geometric albedo 0.12.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import OpenImageIO as oiio
+
+from . import spectra
+
+__all__ = [
+    "MOON_RADIUS_KM",
+    "MOON_MEAN_DISTANCE_KM",
+    "EARTH_RADIUS_KM",
+    "AU_KM",
+    "MOON_MEAN_ALBEDO",
+    "EARTH_ALBEDO",
+    "HAPKE_G",
+    "HAPKE_T",
+    "MOON_T_RENDER",
+    "MOON_ALBEDO_SCALE",
+    "E_V0_LUX",
+    "load_albedo_map",
+    "albedo_tilt",
+    "moon_albedo",
+    "retrodirective_B_Hapke1963",
+    "scattering_S_Hapke1963",
+    "brdf_Hapke_LommelSeeliger",
+    "earth_irradiance_at_moon",
+    "lommel_seeliger_phase_function",
+    "moon_irradiance_Jensen2001",
+    "moon_magnitude_KrisciunasSchaefer1991",
+    "simple_moon_geometry",
+    "moon_angular_radius_deg",
+    "pixel_solid_angle_sr",
+    "render_moon_disk",
+    "moon_disk_xyzv",
+    "moon_spectral_irradiance",
+    "moon_illuminance_lux",
+    "moon_magnitude_v",
+]
+
+#: Mean radius of the Moon, km (IAU WG on Cartographic Coordinates; PHYSICS.md §2).
+MOON_RADIUS_KM = 1737.4
+#: Mean Earth-Moon distance at which the lunar phase curve is quoted, km (Krisciunas & Schaefer 1991).
+MOON_MEAN_DISTANCE_KM = 384400.0
+#: Mean radius of the Earth, km (IUGG).
+EARTH_RADIUS_KM = 6371.0
+#: Astronomical unit, km (IAU 2012 Resolution B2).
+AU_KM = 149597870.7
+#: Mean lunar albedo C of eq. 1 and mean of the albedo map over the Earth-facing disk (paper §2.1).
+MOON_MEAN_ALBEDO = 0.072
+#: Bond albedo of the Earth used for earthshine (paper §2.1: "approximately 30 %").
+EARTH_ALBEDO = 0.30
+#: Hapke's surface density parameter g (paper §2.1: 0.6 typical, 0.4 rays, 0.8 craters).
+HAPKE_G = 0.6
+#: Forward-scattering parameter t of S(φ) (paper §2.1, after Rougier's measurements).
+HAPKE_T = 0.1
+#: t used by the disk renderer.
+#: NOTE: deviation. With the paper's t = 0.1 (and g = 0.6) the rendered Moon's waxing or waning phase
+#: curve is at best 0.22 mag off the measured one (K&S 1991) somewhere in 10°-150°; t = 0.12 brings the
+#: worst error to 0.18 mag (0.15: 0.22). Measured by ``bench/moon_phase_curve.py --fit``.
+MOON_T_RENDER = 0.12
+#: Factor applied to the albedo map (mean 0.072) in the disk renderer.
+#: NOTE: deviation. Eq. 2 with K = 0.072 gives a full Moon of V = −11.31 at mean distance, 1.42 mag
+#: fainter than measured (−12.73): used as a BRDF, eq. 2 gives a geometric albedo p = 4K/9 = 0.032,
+#: where the Moon's is 0.12 (NASA Moon Fact Sheet). The factor is fitted by
+#: ``bench/moon_phase_curve.py --fit`` (minimax in magnitude over the waxing and the waning curves,
+#: 10°-150°, mean distance, t = 0.12), so the renderer's mean near-side albedo is 0.072 × 4.437 = 0.32.
+MOON_ALBEDO_SCALE = 4.437
+#: Illuminance of a V = 0 source outside the atmosphere, lux (PHYSICS.md §1).
+E_V0_LUX = 2.54e-6
+
+
+# --------------------------------------------------------------------------------------------
+# Albedo
+
+
+@functools.lru_cache(maxsize=1)
+def load_albedo_map() -> np.ndarray:
+    """The lunar albedo map K(β, λ), (1024, 2048) float32, read-only.
+
+    Equirectangular: row 0 at latitude +90°, column 0 at longitude −180°, longitude 0 at the centre,
+    east to the right. Mean over the Earth-facing disk (projected-area weighted) 0.072; whole-sphere
+    mean 0.084. Built by ``data/build/build_moon_albedo.py`` from Stellarium's ``moon_4k.jpg``
+    (USGS Astrogeology / Clementine, public domain).
+    """
+    path = spectra.DATA_DIR / "moon_albedo_2048x1024.exr"
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise FileNotFoundError(f"cannot open {path}: {oiio.geterror()}")
+    try:
+        a = np.asarray(inp.read_image(0, 0, 0, 1, "float"), dtype=np.float32)
+    finally:
+        inp.close()
+    a = np.ascontiguousarray(a.reshape(a.shape[0], a.shape[1]))
+    a.setflags(write=False)
+    return a
+
+
+@functools.lru_cache(maxsize=1)
+def _albedo_pyramid() -> tuple[np.ndarray, ...]:
+    """Box-filtered 2× pyramid of the albedo map (level 0 = full resolution) for antialiasing."""
+    levels = [load_albedo_map().astype(np.float32)]
+    while levels[-1].shape[0] > 16:
+        a = levels[-1]
+        levels.append(a.reshape(a.shape[0] // 2, 2, a.shape[1] // 2, 2).mean(axis=(1, 3)))
+    for a in levels:
+        a.setflags(write=False)
+    return tuple(levels)
+
+
+def _sample_map(a: np.ndarray, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
+    """Bilinear lookup in an equirectangular map, wrapping in longitude, clamping in latitude."""
+    h, w = a.shape
+    x = (np.asarray(lon_deg) + 180.0) * (w / 360.0) - 0.5
+    y = (90.0 - np.asarray(lat_deg)) * (h / 180.0) - 0.5
+    x0 = np.floor(x)
+    y0 = np.clip(np.floor(y), 0, h - 2)
+    fx = x - x0
+    fy = np.clip(y - y0, 0.0, 1.0)
+    xi = x0.astype(np.int64) % w
+    xj = (xi + 1) % w
+    yi = y0.astype(np.int64)
+    top = a[yi, xi] * (1 - fx) + a[yi, xj] * fx
+    bot = a[yi + 1, xi] * (1 - fx) + a[yi + 1, xj] * fx
+    return top * (1 - fy) + bot * fy
+
+
+@functools.lru_cache(maxsize=1)
+def _tilt() -> np.ndarray:
+    lam = spectra.WAVELENGTHS_NM
+    raw = lam - 100.0
+    w = spectra.solar_spectral_irradiance_ASTMG173() * spectra.cmfs_CIE1931_2deg()[:, 1]
+    t = raw * (np.sum(w) / np.sum(w * raw))
+    t.setflags(write=False)
+    return t
+
+
+def albedo_tilt() -> np.ndarray:
+    """Spectral tilt of the lunar albedo, (40,): ∝ (λ − 100 nm), read-only.
+
+    Linear in wavelength with tilt(700 nm) / tilt(400 nm) = 2 exactly (paper §2.1: the albedo is
+    "approximately twice as large for red light than for blue"), normalised so that its mean weighted
+    by sunlight × ȳ, Σ E☉ ȳ tilt / Σ E☉ ȳ, is 1: the photopic albedo of sunlit moonlight equals the
+    map's value (mean 0.072).
+    """
+    return _tilt()
+
+
+def moon_albedo(lat_deg, lon_deg) -> np.ndarray:
+    """Spectral lunar albedo K(β, λ_sel, wavelength) = K(β, λ_sel) · tilt(wavelength), (..., 40).
+
+    Parameters
+    ----------
+    lat_deg, lon_deg : array_like
+        Selenographic latitude and (east) longitude in degrees.
+    """
+    k = _sample_map(load_albedo_map(), np.asarray(lat_deg, np.float64), np.asarray(lon_deg, np.float64))
+    return k[..., None] * albedo_tilt()
+
+
+# --------------------------------------------------------------------------------------------
+# Photometric functions (paper eqs. 2-5)
+
+
+def retrodirective_B_Hapke1963(phase_angle_rad, g=HAPKE_G) -> np.ndarray:
+    """Hapke's retrodirective (shadow-hiding) function B(α, g), paper eq. 3.
+
+    B = 2 − (tan|α| / 2g) (1 − e^(−g/tan|α|)) (3 − e^(−g/tan|α|)) for |α| < π/2, else 1.
+    B(0) = 2 (the limit): this is the opposition brightening from shadow hiding, with a width set by g.
+    """
+    a = np.abs(np.asarray(phase_angle_rad, dtype=np.float64))
+    g = np.asarray(g, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ta = np.tan(np.minimum(a, np.pi / 2))
+        e = np.exp(-g / ta)
+        b = 2.0 - (ta / (2.0 * g)) * (1.0 - e) * (3.0 - e)
+    b = np.where(a == 0.0, 2.0, b)
+    return np.where(a < np.pi / 2, b, 1.0)
+
+
+def scattering_S_Hapke1963(phase_angle_rad, t=HAPKE_T) -> np.ndarray:
+    """Scattering law of individual particles S(φ), paper eq. 5, φ the phase angle.
+
+    S = [sin|φ| + (π − |φ|) cos|φ|] / π + t (1 − cos|φ|)²: the Lambert-sphere phase law plus a
+    forward-scattering term. S(0) = 1, S(π) = 4t.
+    """
+    p = np.abs(np.asarray(phase_angle_rad, dtype=np.float64))
+    return (np.sin(p) + (np.pi - p) * np.cos(p)) / np.pi + t * (1.0 - np.cos(p)) ** 2
+
+
+def brdf_Hapke_LommelSeeliger(cos_i, cos_r, phase_angle_rad, albedo, g=HAPKE_G, t=HAPKE_T) -> np.ndarray:
+    """Hapke-Lommel-Seeliger lunar BRDF, paper eq. 2 (sr⁻¹).
+
+    f = (2 / 3π) · K · B(α, g) · S(α) / (1 + cos θr / cos θi), zero where cos θi ≤ 0 or cos θr ≤ 0.
+
+    Parameters
+    ----------
+    cos_i, cos_r : array_like
+        Cosines of the incidence and reflection angles to the surface normal.
+    phase_angle_rad : array_like
+        Phase angle α (Sun-surface-observer), radians; both B and S take it (PHYSICS.md §2).
+    albedo : array_like
+        K(β, λ); may carry a trailing spectral axis if the other arguments are given a matching
+        ``[..., None]``.
+    g, t : float
+        Hapke's g (eq. 4) and the forward-scattering t (eq. 5).
+
+    Notes
+    -----
+    # NOTE: Hapke (1963) writes this expression as the reflected radiance per unit normal incident
+    # irradiance (a BRDF times cos θi); the paper calls it the BRDF, and so do we: radiance =
+    # f · E · cos θi. The extra cos θi darkens the limb of the full Moon; measured, it also fits the
+    # lunar phase curve better (0.11 vs 0.18 mag worst error, uniform sphere, best g and t).
+
+    Examples
+    --------
+    >>> round(float(brdf_Hapke_LommelSeeliger(1.0, 1.0, 0.0, 0.072)), 7)   # 2K/(3π) at α = 0
+    0.0152789
+    """
+    ci = np.asarray(cos_i, dtype=np.float64)
+    cr = np.asarray(cos_r, dtype=np.float64)
+    valid = (ci > 0) & (cr > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 + cr / ci
+    f = (2.0 / (3.0 * np.pi)) * np.asarray(albedo, dtype=np.float64) \
+        * retrodirective_B_Hapke1963(phase_angle_rad, g) * scattering_S_Hapke1963(phase_angle_rad, t) / denom
+    return np.where(valid, f, 0.0)
+
+
+def lommel_seeliger_phase_function(phase_angle_deg) -> np.ndarray:
+    """Disk-integrated Lommel-Seeliger phase law Φ(α) = 1 − sin(α/2) tan(α/2) ln cot(α/4) (eq. 1).
+
+    Φ(0) = 1 and Φ(180°) = 0 (limits); |α| is used.
+    """
+    a = np.radians(np.clip(np.abs(np.asarray(phase_angle_deg, dtype=np.float64)), 0.0, 180.0))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        phi = 1.0 - np.sin(a / 2) * np.tan(a / 2) * np.log(1.0 / np.tan(a / 4))
+    phi = np.where(a == 0.0, 1.0, phi)
+    return np.where(a >= np.pi, 0.0, np.clip(phi, 0.0, 1.0))
+
+
+def _lambert_sphere_phase(phase_rad) -> np.ndarray:
+    p = np.clip(np.abs(np.asarray(phase_rad, dtype=np.float64)), 0.0, np.pi)
+    return np.where(p < np.pi, np.clip((np.sin(p) + (np.pi - p) * np.cos(p)) / np.pi, 0.0, 1.0), 0.0)
+
+
+def earth_irradiance_at_moon(earth_phase_angle_deg, distance_km, sun_distance_km=AU_KM,
+                             earth_albedo=EARTH_ALBEDO) -> np.ndarray:
+    """Spectral irradiance of earthlight at the Moon, (..., 40), W m⁻² nm⁻¹.
+
+    The Earth as a Lambertian sphere of Bond albedo A (paper: 0.3) lit by the Sun:
+    E = E☉(λ) · (2/3) A · (R⊕ / d)² · Φ_L(α⊕), Φ_L(α) = [sin α + (π − α) cos α] / π,
+    where (2/3) A is the geometric albedo of a Lambert sphere, π (R⊕/d)² the Earth's solid angle
+    from the Moon and α⊕ the Earth's phase angle seen from the Moon (≈ 180° − the Moon's).
+    # NOTE: spectrally flat Earth albedo (the paper gives a single number); the real Earth is bluer.
+    """
+    d = np.asarray(distance_km, dtype=np.float64)
+    scale = (2.0 / 3.0) * earth_albedo * (EARTH_RADIUS_KM / d) ** 2 \
+        * _lambert_sphere_phase(np.radians(earth_phase_angle_deg))
+    es = spectra.solar_spectral_irradiance_ASTMG173(np.asarray(sun_distance_km, dtype=np.float64) / AU_KM)
+    return np.asarray(scale)[..., None] * es
+
+
+def moon_irradiance_Jensen2001(phase_angle_deg, distance_km, *, sun_distance_km=AU_KM,
+                               C=MOON_MEAN_ALBEDO, earthshine=True) -> np.ndarray:
+    """The paper's eq. 1: spectral irradiance from the Moon at the observer, (..., 40), W m⁻² nm⁻¹.
+
+    E_m = (2/3) C (r_m / d)² (E_s,m + E_e,m) Φ(α), Φ = 1 − sin(α/2) tan(α/2) ln cot(α/4), with E_s,m
+    the solar spectrum at ``sun_distance_km`` and E_e,m earthlight (:func:`earth_irradiance_at_moon`,
+    Earth phase 180° − α). As in the paper, the earthlight term is weighted by the Moon's phase law
+    Φ(α) although it falls on the Moon from the observer's side.
+
+    Measured against the lunar phase curve (bench/moon_phase_curve.py): at full Moon eq. 1 gives
+    0.131 lux (V = −11.77) at mean distance, about 1 mag fainter than the measured −12.73.
+    """
+    a = np.asarray(phase_angle_deg, dtype=np.float64)
+    d = np.asarray(distance_km, dtype=np.float64)
+    e = spectra.solar_spectral_irradiance_ASTMG173(np.asarray(sun_distance_km, dtype=np.float64) / AU_KM)
+    if earthshine:
+        e = e + earth_irradiance_at_moon(180.0 - np.abs(a), d, sun_distance_km)
+    k = (2.0 / 3.0) * C * (MOON_RADIUS_KM / d) ** 2 * lommel_seeliger_phase_function(a)
+    return np.asarray(k)[..., None] * e
+
+
+def moon_magnitude_KrisciunasSchaefer1991(phase_angle_deg, distance_km=MOON_MEAN_DISTANCE_KM) -> np.ndarray:
+    """Measured lunar V magnitude vs phase angle: m = −12.73 + 0.026|α| + 4e-9 α⁴ (α in degrees).
+
+    Krisciunas & Schaefer 1991 (after Allen), quoted at mean distance; scaled to ``distance_km`` by
+    the inverse-square law (+5 log10(d / 384,400 km)). Outside the atmosphere.
+    """
+    a = np.abs(np.asarray(phase_angle_deg, dtype=np.float64))
+    d = np.asarray(distance_km, dtype=np.float64)
+    return -12.73 + 0.026 * a + 4e-9 * a**4 + 5.0 * np.log10(d / MOON_MEAN_DISTANCE_KM)
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry helpers
+
+
+def simple_moon_geometry(phase_angle_deg: float, *, waxing: bool = True,
+                         distance_km: float = MOON_MEAN_DISTANCE_KM, sun_distance_km: float = AU_KM,
+                         axis_angle_deg: float = 0.0) -> dict:
+    """Keyword arguments for the disk functions: Moon at zero libration, Sun in the lunar equator.
+
+    The sub-observer point is (0°, 0°); the sub-solar point is at longitude +α (waxing: the eastern,
+    Mare Crisium side is lit) or −α (waning), latitude 0.
+    """
+    a = float(phase_angle_deg)
+    return dict(phase_angle_deg=abs(a), distance_km=float(distance_km), sun_distance_km=float(sun_distance_km),
+                sub_observer_lon_deg=0.0, sub_observer_lat_deg=0.0,
+                sub_solar_lon_deg=abs(a) if waxing else -abs(a), sub_solar_lat_deg=0.0,
+                axis_angle_deg=float(axis_angle_deg))
+
+
+def moon_angular_radius_deg(distance_km) -> np.ndarray:
+    """Apparent angular radius of the Moon from ``distance_km`` (centre to observer), degrees."""
+    return np.degrees(np.arcsin(MOON_RADIUS_KM / np.asarray(distance_km, dtype=np.float64)))
+
+
+def _tangent_half_width(fov_deg: float) -> float:
+    return float(np.tan(np.radians(fov_deg) / 2.0))
+
+
+def pixel_solid_angle_sr(size_px: int, fov_deg: float) -> np.ndarray:
+    """Solid angle of each pixel of a square pinhole image of full width ``fov_deg``, (N, N), sr.
+
+    Ω ≈ Δu Δv / (1 + u² + v²)^(3/2) with (u, v) the tangent-plane coordinates of the pixel centre.
+    """
+    n = int(size_px)
+    h = _tangent_half_width(fov_deg)
+    c = (-1.0 + (2.0 * np.arange(n) + 1.0) / n) * h
+    du = 2.0 * h / n
+    u, v = np.meshgrid(c, c)
+    return du * du / (1.0 + u * u + v * v) ** 1.5
+
+
+def _unit(lon_deg: float, lat_deg: float) -> np.ndarray:
+    lo, la = np.radians(lon_deg), np.radians(lat_deg)
+    return np.array([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)])
+
+
+def _check_geometry(phase_angle_deg, distance_km, sun_distance_km):
+    if not (0.0 <= phase_angle_deg <= 180.0):
+        raise ValueError(f"phase_angle_deg must be in [0, 180], got {phase_angle_deg!r}")
+    if not (distance_km > MOON_RADIUS_KM and np.isfinite(distance_km)):
+        raise ValueError(f"distance_km must be finite and > the Moon's radius, got {distance_km!r}")
+    if not (sun_distance_km > 0 and np.isfinite(sun_distance_km)):
+        raise ValueError(f"sun_distance_km must be finite and > 0, got {sun_distance_km!r}")
+
+
+# --------------------------------------------------------------------------------------------
+# Disk renderer
+
+
+def _disk_terms(size_px: int, phase_angle_deg: float, distance_km: float,
+                sub_observer_lon_deg: float, sub_observer_lat_deg: float,
+                sub_solar_lon_deg: float, sub_solar_lat_deg: float, axis_angle_deg: float,
+                fov_deg: float, supersample: int, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel geometric factors (N, N): sunlit and earthlit K·f·cosθi (albedo not yet scaled).
+
+    Radiance = κ · tilt(λ) · (E☉(λ) · sun + E⊕(λ) · earth), κ = MOON_ALBEDO_SCALE.
+    """
+    n = int(size_px)
+    o = _unit(sub_observer_lon_deg, sub_observer_lat_deg)   # body frame, Moon → observer
+    s = _unit(sub_solar_lon_deg, sub_solar_lat_deg)         # body frame, Moon → Sun
+    geo_phase = np.degrees(np.arccos(np.clip(o @ s, -1.0, 1.0)))
+    if abs(geo_phase - phase_angle_deg) > 2.0:
+        raise ValueError(
+            f"phase_angle_deg={phase_angle_deg:.3f} disagrees with the angle {geo_phase:.3f}° between the "
+            "sub-observer and sub-solar points by more than 2°")
+    # View frame: z toward the observer, y = lunar north projected on the sky, x = y × z (east, right).
+    north = np.array([0.0, 0.0, 1.0])
+    y = north - (north @ o) * o
+    if np.linalg.norm(y) < 1e-9:                               # observer above a pole
+        y = np.array([1.0, 0.0, 0.0]) - o[0] * o
+    y /= np.linalg.norm(y)
+    x = np.cross(y, o)
+    body_from_view = np.stack([x, y, o], axis=1)             # columns: view axes in the body frame
+    s_view = body_from_view.T @ s
+
+    alpha = np.radians(phase_angle_deg)
+    photometric = (2.0 / (3.0 * np.pi)) * float(retrodirective_B_Hapke1963(alpha, HAPKE_G)) \
+        * float(scattering_S_Hapke1963(alpha, t))
+    photometric_es = (2.0 / (3.0 * np.pi)) * 2.0 * 1.0        # earthlight: phase ≈ 0, B = 2, S = 1
+
+    d = distance_km / MOON_RADIUS_KM                           # work in lunar radii
+    h = _tangent_half_width(fov_deg)
+    pix = 2.0 * h / n
+    footprint_km = pix * (distance_km - MOON_RADIUS_KM)
+    texel0_km = 2.0 * np.pi * MOON_RADIUS_KM / load_albedo_map().shape[1]
+    levels = _albedo_pyramid()
+    level = int(np.clip(np.floor(np.log2(max(footprint_km / texel0_km, 1.0))), 0, len(levels) - 1))
+    amap = levels[level]
+    ca, sa = np.cos(np.radians(axis_angle_deg)), np.sin(np.radians(axis_angle_deg))
+
+    def shade(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # image → view frame: rotate by −axis_angle
+        uu = u * ca + v * sa
+        vv = -u * sa + v * ca
+        norm = np.sqrt(uu * uu + vv * vv + 1.0)
+        dx, dy, dz = uu / norm, vv / norm, -1.0 / norm
+        b = d * dz                                              # P·D with P = (0, 0, d)
+        disc = b * b - (d * d - 1.0)
+        hit = disc > 0
+        tt = -b - np.sqrt(np.where(hit, disc, 0.0))
+        nx, ny, nz = tt * dx, tt * dy, d + tt * dz              # unit normal (|H| = 1 lunar radius)
+        nx, ny, nz = np.where(hit, nx, 0.0), np.where(hit, ny, 0.0), np.where(hit, nz, 1.0)
+        cos_r = -(nx * dx + ny * dy + nz * dz)
+        cos_i = nx * s_view[0] + ny * s_view[1] + nz * s_view[2]
+        nb = body_from_view @ np.stack([nx.ravel(), ny.ravel(), nz.ravel()])
+        lat = np.degrees(np.arctan2(nb[2], np.hypot(nb[0], nb[1]))).reshape(u.shape)
+        lon = np.degrees(np.arctan2(nb[1], nb[0])).reshape(u.shape)
+        k = _sample_map(amap, lat, lon)
+        ok = hit & (cos_r > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lit = ok & (cos_i > 0)
+            sun = np.where(lit, k * photometric * cos_i * cos_i / (cos_i + cos_r), 0.0)
+        earth = np.where(ok, k * photometric_es * cos_r * 0.5, 0.0)  # f·cosθi with θi = θr
+        return sun, earth
+
+    c = (-1.0 + (2.0 * np.arange(n) + 1.0) / n) * h
+    u, v = np.meshgrid(c, -c)                                    # row 0 = top (v > 0)
+    sun, earth = shade(u, v)
+    # Supersample the pixels the limb crosses (the terminator is continuous and needs none).
+    rho_limb = np.arcsin(1.0 / d)
+    rho = np.arctan(np.hypot(u, v))
+    limb = np.abs(rho - rho_limb) < 0.75 * np.sqrt(2.0) * np.arctan(pix)
+    m = int(supersample)
+    if m > 1 and np.any(limb):
+        offs = ((np.arange(m) + 0.5) / m - 0.5) * pix
+        ou, ov = np.meshgrid(offs, offs)
+        su = u[limb][:, None] + ou.ravel()[None, :]
+        sv = v[limb][:, None] + ov.ravel()[None, :]
+        s_sun, s_earth = shade(su, sv)
+        sun[limb] = s_sun.mean(axis=1)
+        earth[limb] = s_earth.mean(axis=1)
+    return sun, earth
+
+
+def _sources(phase_angle_deg: float, distance_km: float, sun_distance_km: float, earthshine: bool):
+    es = spectra.solar_spectral_irradiance_ASTMG173(sun_distance_km / AU_KM)
+    ee = earth_irradiance_at_moon(180.0 - phase_angle_deg, distance_km, sun_distance_km) if earthshine \
+        else np.zeros(spectra.N_BANDS)
+    return es, ee
+
+
+def _default_fov(distance_km: float, fov_deg) -> float:
+    if fov_deg is None:
+        return 2.0 * float(moon_angular_radius_deg(distance_km))
+    f = float(fov_deg)
+    if not (0.0 < f < 90.0):
+        raise ValueError(f"fov_deg must be in (0, 90), got {fov_deg!r}")
+    return f
+
+
+def _terms_for(size_px, phase_angle_deg, distance_km, sun_distance_km, sub_observer_lon_deg,
+               sub_observer_lat_deg, sub_solar_lon_deg, sub_solar_lat_deg, axis_angle_deg, fov_deg,
+               supersample):
+    _check_geometry(phase_angle_deg, distance_km, sun_distance_km)
+    if int(size_px) < 1:
+        raise ValueError(f"size_px must be >= 1, got {size_px!r}")
+    fov = _default_fov(distance_km, fov_deg)
+    sun, earth = _disk_terms(int(size_px), float(phase_angle_deg), float(distance_km),
+                             float(sub_observer_lon_deg), float(sub_observer_lat_deg),
+                             float(sub_solar_lon_deg), float(sub_solar_lat_deg), float(axis_angle_deg),
+                             fov, int(supersample), MOON_T_RENDER)
+    return sun, earth, fov
+
+
+def render_moon_disk(size_px: int, *, phase_angle_deg: float, distance_km: float, sun_distance_km: float,
+                     sub_observer_lon_deg: float, sub_observer_lat_deg: float,
+                     sub_solar_lon_deg: float, sub_solar_lat_deg: float, axis_angle_deg: float,
+                     fov_deg: float | None = None, earthshine: bool = True,
+                     supersample: int = 4) -> np.ndarray:
+    """Spectral radiance image of the Moon's disk, (size_px, size_px, 40) float32, W m⁻² sr⁻¹ nm⁻¹.
+
+    Parameters
+    ----------
+    size_px : int
+        Width and height of the square image.
+    phase_angle_deg : float
+        Sun-Moon-observer angle, 0 (full) … 180 (new), used by B and S.
+    distance_km : float
+        Observer - Moon centre distance.
+    sun_distance_km : float
+        Sun - Moon distance (sets the solar irradiance; also used for the Earth).
+    sub_observer_lon_deg, sub_observer_lat_deg : float
+        Selenographic point at the disk centre (librations).
+    sub_solar_lon_deg, sub_solar_lat_deg : float
+        Selenographic point under the Sun. Its angle to the sub-observer point must agree with
+        ``phase_angle_deg`` within 2° (ValueError otherwise).
+    axis_angle_deg : float
+        Rotation of lunar north from image up, counter-clockwise.
+    fov_deg : float or None
+        Full width of the image (pinhole camera centred on the Moon). None: the Moon's diameter, so
+        the disk touches the frame.
+    earthshine : bool
+        Add earthlight (Earth as a second source at the observer's side, phase 180° − α).
+    supersample : int
+        Samples per axis in the pixels the limb crosses.
+
+    Notes
+    -----
+    Per pixel: ray-sphere intersection in float64, albedo K from the map (bilinear, pyramid level
+    matched to the pixel footprint) × ``MOON_ALBEDO_SCALE`` × :func:`albedo_tilt`, BRDF eq. 2 with
+    g = 0.6 and t = ``MOON_T_RENDER``, radiance L = f E cos θi summed over the Sun and the Earth.
+    Integrating the image over solid angle (:func:`pixel_solid_angle_sr`) gives the Moon's irradiance.
+    """
+    sun, earth, _ = _terms_for(size_px, phase_angle_deg, distance_km, sun_distance_km, sub_observer_lon_deg,
+                               sub_observer_lat_deg, sub_solar_lon_deg, sub_solar_lat_deg, axis_angle_deg,
+                               fov_deg, supersample)
+    es, ee = _sources(float(phase_angle_deg), float(distance_km), float(sun_distance_km), earthshine)
+    tilt = MOON_ALBEDO_SCALE * albedo_tilt()
+    out = sun[..., None].astype(np.float32) * (tilt * es).astype(np.float32)
+    if earthshine:
+        out += earth[..., None].astype(np.float32) * (tilt * ee).astype(np.float32)
+    return out
+
+
+def moon_disk_xyzv(size_px: int, *, phase_angle_deg: float, distance_km: float, sun_distance_km: float,
+                   sub_observer_lon_deg: float, sub_observer_lat_deg: float,
+                   sub_solar_lon_deg: float, sub_solar_lat_deg: float, axis_angle_deg: float,
+                   fov_deg: float | None = None, earthshine: bool = True,
+                   supersample: int = 4) -> np.ndarray:
+    """XYZV image of the Moon's disk, (size_px, size_px, 4) float32: X, Y, Z in cd/m², V scotopic cd/m².
+
+    Same arguments and model as :func:`render_moon_disk`, without materialising the 40 bands (the
+    spectrum is separable: one spectral shape per light source).
+    """
+    sun, earth, _ = _terms_for(size_px, phase_angle_deg, distance_km, sun_distance_km, sub_observer_lon_deg,
+                               sub_observer_lat_deg, sub_solar_lon_deg, sub_solar_lat_deg, axis_angle_deg,
+                               fov_deg, supersample)
+    es, ee = _sources(float(phase_angle_deg), float(distance_km), float(sun_distance_km), earthshine)
+    tilt = MOON_ALBEDO_SCALE * albedo_tilt()
+    xyzv_sun = spectra.spectrum_to_xyzv(tilt * es)
+    xyzv_earth = spectra.spectrum_to_xyzv(tilt * ee)
+    out = sun[..., None] * xyzv_sun + (earth[..., None] * xyzv_earth if earthshine else 0.0)
+    return out.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=512)
+def _irradiance_cached(phase_angle_deg, distance_km, sun_distance_km, sub_observer_lon_deg,
+                       sub_observer_lat_deg, sub_solar_lon_deg, sub_solar_lat_deg, earthshine,
+                       resolution_px) -> np.ndarray:
+    fov = 2.0 * float(moon_angular_radius_deg(distance_km)) * 1.02  # 1 % margin around the limb
+    sun, earth, _ = _terms_for(resolution_px, phase_angle_deg, distance_km, sun_distance_km,
+                               sub_observer_lon_deg, sub_observer_lat_deg, sub_solar_lon_deg,
+                               sub_solar_lat_deg, 0.0, fov, 8)
+    omega = pixel_solid_angle_sr(resolution_px, fov)
+    es, ee = _sources(phase_angle_deg, distance_km, sun_distance_km, earthshine)
+    tilt = MOON_ALBEDO_SCALE * albedo_tilt()
+    e = tilt * (es * float(np.sum(sun * omega)) + ee * float(np.sum(earth * omega)))
+    e.setflags(write=False)
+    return e
+
+
+def moon_spectral_irradiance(*, phase_angle_deg: float, distance_km: float, sun_distance_km: float,
+                             sub_observer_lon_deg: float, sub_observer_lat_deg: float,
+                             sub_solar_lon_deg: float, sub_solar_lat_deg: float,
+                             axis_angle_deg: float | None = None, earthshine: bool = True,
+                             resolution_px: int = 128) -> np.ndarray:
+    """Spectral irradiance from the Moon at the observer (outside the atmosphere), (40,), W m⁻² nm⁻¹.
+
+    The solid-angle integral of :func:`render_moon_disk` at ``resolution_px`` (limb supersampled 8×8;
+    128 px is within 0.2 % of a 2048 px integral at 5°-120° phase, measured), cached on the arguments.
+    ``axis_angle_deg`` does not change the integral; it is accepted so that one geometry dict serves
+    every function, and ignored.
+    """
+    return _irradiance_cached(float(phase_angle_deg), float(distance_km), float(sun_distance_km),
+                              float(sub_observer_lon_deg), float(sub_observer_lat_deg),
+                              float(sub_solar_lon_deg), float(sub_solar_lat_deg), bool(earthshine),
+                              int(resolution_px)).copy()
+
+
+def moon_illuminance_lux(*, phase_angle_deg: float, distance_km: float, sun_distance_km: float,
+                         sub_observer_lon_deg: float, sub_observer_lat_deg: float,
+                         sub_solar_lon_deg: float, sub_solar_lat_deg: float,
+                         axis_angle_deg: float | None = None, earthshine: bool = True,
+                         resolution_px: int = 128) -> float:
+    """Photopic illuminance from the Moon outside the atmosphere, lux, on a surface facing the Moon.
+
+    Same arguments as :func:`moon_spectral_irradiance`.
+    """
+    e = moon_spectral_irradiance(
+        phase_angle_deg=phase_angle_deg, distance_km=distance_km, sun_distance_km=sun_distance_km,
+        sub_observer_lon_deg=sub_observer_lon_deg, sub_observer_lat_deg=sub_observer_lat_deg,
+        sub_solar_lon_deg=sub_solar_lon_deg, sub_solar_lat_deg=sub_solar_lat_deg,
+        earthshine=earthshine, resolution_px=resolution_px)
+    return float(spectra.spectrum_to_xyzv(e)[1])
+
+
+def moon_magnitude_v(*, phase_angle_deg: float, distance_km: float, sun_distance_km: float,
+                     sub_observer_lon_deg: float, sub_observer_lat_deg: float,
+                     sub_solar_lon_deg: float, sub_solar_lat_deg: float,
+                     axis_angle_deg: float | None = None, earthshine: bool = True,
+                     resolution_px: int = 128) -> float:
+    """Visual magnitude of the Moon from its illuminance: m = −2.5 log10(E_v / 2.54e-6 lux).
+
+    Same arguments as :func:`moon_spectral_irradiance`.
+    # NOTE: photopic ȳ stands in for the Johnson V passband.
+    """
+    e = moon_illuminance_lux(
+        phase_angle_deg=phase_angle_deg, distance_km=distance_km, sun_distance_km=sun_distance_km,
+        sub_observer_lon_deg=sub_observer_lon_deg, sub_observer_lat_deg=sub_observer_lat_deg,
+        sub_solar_lon_deg=sub_solar_lon_deg, sub_solar_lat_deg=sub_solar_lat_deg,
+        earthshine=earthshine, resolution_px=resolution_px)
+    return float(-2.5 * np.log10(e / E_V0_LUX))

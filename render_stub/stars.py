@@ -1,0 +1,390 @@
+"""Stars: catalogue, colour temperature, spectral irradiance, integrated starlight (paper §2.2).
+
+- Catalogue: 41,411 Hipparcos stars to V = 8 (XHIP via d3-celestial, ``data/stars_xhip_v8.npz``;
+  see ``data/SOURCES.md``), J2000 positions. The paper used the Yale BSC (≈ 9000 stars to 6.5).
+- Temperature from the colour index (paper eq. 8, after Sekiguchi & Fukugita 2000):
+  T_eff = 7000 K / (B−V + 0.56).
+- Brightness: a star of visual magnitude m gives an illuminance E_v = 2.54e-6 · 10^(−0.4 m) lux
+  outside the atmosphere (PHYSICS.md §1; Allen's Astrophysical Quantities). Its spectrum is Planck's
+  law at T_eff scaled to that illuminance.
+- Integrated starlight of the stars too faint to be drawn individually, as a function of galactic
+  position (the paper: a constant 3e-8 W/m²); see :func:`integrated_starlight_radiance`.
+
+Reference: Jensen et al. 2001, "A Physically-Based Night Sky Model", SIGGRAPH, §2.2, eqs. 6-8.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+
+from . import spectra
+
+__all__ = [
+    "E_V0_LUX",
+    "BV_RANGE",
+    "S10_LUMINANCE_CD_M2",
+    "ISL_POLE_S10",
+    "ISL_PLANE_S10_RANGE",
+    "ISL_TOTAL_ZERO_MAG_STARS",
+    "ISL_PAPER_IRRADIANCE_W_M2",
+    "StarCatalog",
+    "load_catalog",
+    "star_temperature_K",
+    "star_illuminance_lux",
+    "irradiance_Jensen2001",
+    "star_spectral_irradiance",
+    "star_xyzv",
+    "ICRS_TO_GALACTIC",
+    "equatorial_to_galactic",
+    "galactic_to_equatorial",
+    "integrated_starlight_S10",
+    "integrated_starlight_radiance",
+]
+
+#: Illuminance of a V = 0 star outside the atmosphere, lux (PHYSICS.md §1; Allen).
+E_V0_LUX = 2.54e-6
+#: B−V range over which eq. 8 is applied; values outside are clipped (see star_temperature_K).
+BV_RANGE = (-0.4, 2.0)
+#: Luminance of 1 S10(V) = one V = 10 star per square degree: 2.54e-10 lux / (π/180)² sr, cd/m².
+S10_LUMINANCE_CD_M2 = E_V0_LUX * 1e-4 / np.radians(1.0) ** 2
+#: Integrated starlight (all stars) at the galactic poles, S10(V) (Schlyter's radiometry FAQ,
+#: stjarnhimlen.se/comp/radfaq.html: 30 S10vis at the galactic pole), before normalisation.
+ISL_POLE_S10 = 30.0
+#: Integrated starlight in the galactic plane, S10(V): 160 (anticentre) to 640 (toward the centre)
+#: (same source), before normalisation.
+ISL_PLANE_S10_RANGE = (160.0, 640.0)
+#: Whole-sky light of all stars in V = 0 stars: stars to V = 10.5 add up to 225 V = 0 stars, "about
+#: half the total" (Sky & Telescope, "If you combine the magnitudes of all visible stars…"), so
+#: ≈ 450 (V_total ≈ −6.63; another compilation, sizes.com, quotes −6.7). Our latitude model is scaled
+#: to this total.
+ISL_TOTAL_ZERO_MAG_STARS = 450.0
+#: The paper's constant integrated starlight irradiance, W/m² (Jensen et al. 2001 §2.2, fig. 3).
+ISL_PAPER_IRRADIANCE_W_M2 = 3.0e-8
+
+
+# --------------------------------------------------------------------------------------------
+# Catalogue
+
+
+@dataclasses.dataclass(frozen=True)
+class StarCatalog:
+    """Star catalogue arrays (read-only), sorted by V (brightest first).
+
+    Attributes
+    ----------
+    hip : (N,) int32 Hipparcos number.
+    ra_deg, dec_deg : (N,) float64 ICRS/J2000 right ascension and declination, degrees (epoch J2000).
+    vmag : (N,) float32 Johnson V magnitude.
+    bv : (N,) float32 Johnson B−V (filled where unknown, see ``bv_filled``).
+    bv_filled : (N,) bool, True where B−V was missing in the source and has been filled with the median
+        B−V of stars within ±0.25 mag (52 stars of 41,411; 4 of them with V ≤ 6.5).
+    """
+
+    hip: np.ndarray
+    ra_deg: np.ndarray
+    dec_deg: np.ndarray
+    vmag: np.ndarray
+    bv: np.ndarray
+    bv_filled: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.hip.shape[0])
+
+
+@functools.lru_cache(maxsize=1)
+def _full_catalog() -> StarCatalog:
+    with np.load(spectra.DATA_DIR / "stars_xhip_v8.npz") as z:
+        arrays = {k: z[k] for k in ("hip", "ra_deg", "dec_deg", "vmag", "bv", "bv_filled")}
+    for a in arrays.values():
+        a.setflags(write=False)
+    return StarCatalog(**arrays)
+
+
+def load_catalog(max_magnitude: float = 8.0) -> StarCatalog:
+    """Stars with V ≤ ``max_magnitude`` (the file holds V ≤ 8.0), brightest first.
+
+    The file is read once (≈ 10 ms) and cached; a cut is a zero-copy prefix slice.
+
+    Examples
+    --------
+    >>> len(load_catalog(6.5))
+    8874
+    """
+    m = float(max_magnitude)
+    if not np.isfinite(m):
+        raise ValueError(f"max_magnitude must be finite, got {max_magnitude!r}")
+    full = _full_catalog()
+    n = int(np.searchsorted(full.vmag, np.float32(m), side="right"))
+    return StarCatalog(*(getattr(full, f.name)[:n] for f in dataclasses.fields(StarCatalog)))
+
+
+# --------------------------------------------------------------------------------------------
+# Colour and brightness
+
+
+def star_temperature_K(bv) -> np.ndarray:
+    """Effective temperature from B−V, paper eq. 8: T = 7000 K / (B−V + 0.56).
+
+    B−V is clipped to ``BV_RANGE`` = [−0.4, 2.0] first, so T lies in [2734 K, 43750 K].
+
+    # NOTE: the clip is ours. Eq. 8 diverges at B−V = −0.56 and turns negative below it; −0.4 is
+    # about the bluest B−V of real (O-type) stars, where eq. 8 gives 43,750 K, near the hottest
+    # stars' T_eff. Above B−V ≈ 2 the catalogue holds carbon stars and Miras (up to 5.46 here) whose
+    # colour comes from molecular absorption, not from T_eff below ≈ 2700 K. NaN stays NaN.
+
+    Examples
+    --------
+    >>> round(float(star_temperature_K(0.0)), 6), round(float(star_temperature_K(0.65)), 1)
+    (12500.0, 5785.1)
+    """
+    b = np.clip(np.asarray(bv, dtype=np.float64), *BV_RANGE)
+    return 7000.0 / (b + 0.56)
+
+
+def star_illuminance_lux(vmag) -> np.ndarray:
+    """Illuminance outside the atmosphere of a star of V magnitude ``vmag``: 2.54e-6·10^(−0.4 V) lux."""
+    return E_V0_LUX * 10.0 ** (-0.4 * np.asarray(vmag, dtype=np.float64))
+
+
+def irradiance_Jensen2001(vmag) -> np.ndarray:
+    """The paper's eq. 7: E = 10^(−(m_v + 19)/2.5) W/m² (inverse of eq. 6, m_v = −(19 + 2.5 log10 E)).
+
+    Notes
+    -----
+    The paper does not say over which wavelengths E is meant. For a V = 0 star at Vega's
+    T_eff ≈ 9600 K, E = 2.512e-8 W/m² spread as a Planck spectrum over 380-780 nm gives 4.60e-6 lux,
+    1.81× the photometric 2.54e-6 lux; spread over all wavelengths (σT⁴ shape) it gives 1.93e-6 lux
+    (0.76×). For the Sun (V = −26.74) eq. 7 gives 1247 W/m², close to the 1361 W/m² total solar
+    irradiance: eq. 7 is a bolometric-like calibration. The renderer uses the photometric relation
+    instead (:func:`star_spectral_irradiance`).
+    """
+    return 10.0 ** (-(np.asarray(vmag, dtype=np.float64) + 19.0) / 2.5)
+
+
+@functools.lru_cache(maxsize=1)
+def _ybar_weights() -> np.ndarray:
+    return spectra.xyzv_weights()[:, 1]
+
+
+def star_spectral_irradiance(vmag, bv) -> np.ndarray:
+    """Spectral irradiance of stars outside the atmosphere, (..., 40), W m⁻² nm⁻¹.
+
+    Planck's law at T_eff(B−V) (eq. 8, :func:`star_temperature_K`) scaled so that the photopic
+    illuminance 683.002 Σ E ȳ Δλ equals 2.54e-6 · 10^(−0.4 V) lux exactly.
+
+    # NOTE: the paper scales the Planck spectrum to eq. 7's irradiance instead; that gives 1.81× more
+    # illuminance for a V = 0, 9600 K star (see :func:`irradiance_Jensen2001`).
+
+    Parameters
+    ----------
+    vmag, bv : array_like
+        V magnitude and B−V, broadcast together.
+    """
+    v = np.asarray(vmag, dtype=np.float64)
+    T = star_temperature_K(bv)
+    v, T = np.broadcast_arrays(v, T)
+    shape = spectra.blackbody_spectrum(T)
+    Ev_shape = shape @ _ybar_weights()
+    return shape * (star_illuminance_lux(v) / Ev_shape)[..., None]
+
+
+def star_xyzv(vmag, bv) -> np.ndarray:
+    """X, Y, Z (lux) and scotopic V (scotopic lux) of stars outside the atmosphere, (..., 4).
+
+    Y = 2.54e-6 · 10^(−0.4 V) lux. Divide by a pixel's solid angle for a radiance image.
+    """
+    return spectra.spectrum_to_xyzv(star_spectral_irradiance(vmag, bv))
+
+
+# --------------------------------------------------------------------------------------------
+# Galactic coordinates
+
+#: Rotation from ICRS (≈ J2000 equatorial) unit vectors to galactic ones, rows = galactic x, y, z axes
+#: in ICRS. Hipparcos Catalogue, ESA SP-1200 (1997), Vol. 1, §1.5.3, eq. 1.5.11 (matrix A_G'),
+#: which realises the IAU 1958 galactic system (Blaauw et al. 1960) in ICRS.
+ICRS_TO_GALACTIC = np.array(
+    [
+        [-0.0548755604, -0.8734370902, -0.4838350155],
+        [+0.4941094279, -0.4448296300, +0.7469822445],
+        [-0.8676661490, -0.1980763734, +0.4559837762],
+    ]
+)
+ICRS_TO_GALACTIC.setflags(write=False)
+
+
+def _unit(lon_deg, lat_deg) -> np.ndarray:
+    lon = np.radians(np.asarray(lon_deg, dtype=np.float64))
+    lat = np.radians(np.asarray(lat_deg, dtype=np.float64))
+    lon, lat = np.broadcast_arrays(lon, lat)
+    return np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=-1)
+
+
+def _lonlat(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lon = np.mod(np.degrees(np.arctan2(v[..., 1], v[..., 0])), 360.0)
+    lat = np.degrees(np.arctan2(v[..., 2], np.hypot(v[..., 0], v[..., 1])))  # exact near the poles
+    return lon, lat
+
+
+def equatorial_to_galactic(ra_deg, dec_deg) -> tuple[np.ndarray, np.ndarray]:
+    """J2000/ICRS (RA, Dec) in degrees → galactic (l, b) in degrees, l in [0, 360).
+
+    Examples
+    --------
+    >>> l, b = equatorial_to_galactic(192.85948, 27.12825)   # north galactic pole
+    >>> round(float(b), 4)
+    90.0
+    """
+    return _lonlat(_unit(ra_deg, dec_deg) @ ICRS_TO_GALACTIC.T)
+
+
+def galactic_to_equatorial(l_deg, b_deg) -> tuple[np.ndarray, np.ndarray]:
+    """Galactic (l, b) in degrees → J2000/ICRS (RA, Dec) in degrees, RA in [0, 360)."""
+    return _lonlat(_unit(l_deg, b_deg) @ ICRS_TO_GALACTIC)
+
+
+# --------------------------------------------------------------------------------------------
+# Integrated starlight
+
+
+def _isl_shape_S10(l_deg, b_deg) -> np.ndarray:
+    """Un-normalised integrated starlight of all stars, S10(V): a plane-parallel slab.
+
+    I(l, b) = I_pole · (1 − e^(−τ/|sin b|)) / (1 − e^(−τ)), where τ(l) is set so that I(l, 0) equals
+    I_plane(l) = √(160·640) · 2^(cos l) S10 (640 toward the galactic centre, 160 toward the
+    anticentre). A slab of uniformly mixed stars and dust of vertical optical depth τ seen from its
+    mid-plane gives exactly this law.
+    """
+    l = np.radians(np.asarray(l_deg, dtype=np.float64))
+    s = np.abs(np.sin(np.radians(np.asarray(b_deg, dtype=np.float64))))
+    lo, hi = ISL_PLANE_S10_RANGE
+    plane = np.sqrt(lo * hi) * (hi / lo) ** (0.5 * np.cos(l))
+    tau = -np.log1p(-ISL_POLE_S10 / plane)
+    with np.errstate(divide="ignore", over="ignore"):
+        return ISL_POLE_S10 * -np.expm1(-tau / s) / -np.expm1(-tau)
+
+
+@functools.lru_cache(maxsize=1)
+def _isl_normalisation() -> float:
+    """Factor taking the slab shape to ISL_TOTAL_ZERO_MAG_STARS over the whole sky (≈ 1.24)."""
+    b = np.linspace(-90.0, 90.0, 721)[:, None]
+    l = np.linspace(0.0, 360.0, 361)[None, :-1]
+    w = np.cos(np.radians(b)) * np.ones_like(l)
+    mean_s10 = float(np.sum(_isl_shape_S10(l, b) * w) / np.sum(w))
+    sky_deg2 = 4.0 * np.pi * np.degrees(1.0) ** 2
+    return ISL_TOTAL_ZERO_MAG_STARS * 1e4 / (mean_s10 * sky_deg2)
+
+
+#: Edges of the |b| bands (degrees) in which the catalogue's resolved share is measured.
+_B_EDGES = np.arange(0.0, 91.0, 10.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _resolved_share(limit_mag: float) -> np.ndarray:
+    """Share of the model's total ISL carried by catalogue stars with V ≤ limit_mag, per |b| band."""
+    cat = load_catalog(limit_mag)
+    gl, gb = equatorial_to_galactic(cat.ra_deg, cat.dec_deg)
+    flux_s10 = 10.0 ** (-0.4 * (cat.vmag.astype(np.float64) - 10.0))
+    ab = np.abs(gb)
+    share = np.empty(len(_B_EDGES) - 1)
+    lgrid = np.linspace(0.0, 360.0, 73)[:-1]
+    for k, (lo, hi) in enumerate(zip(_B_EDGES[:-1], _B_EDGES[1:])):
+        sel = (ab >= lo) & (ab < hi)
+        area_deg2 = 2.0 * 360.0 * (np.sin(np.radians(hi)) - np.sin(np.radians(lo))) * np.degrees(1.0)
+        resolved = flux_s10[sel].sum() / area_deg2
+        bb = np.linspace(lo, hi, 41)[:, None]
+        w = np.cos(np.radians(bb)) * np.ones_like(lgrid)
+        total = np.sum(_isl_shape_S10(lgrid[None, :], bb) * w) / np.sum(w) * _isl_normalisation()
+        share[k] = resolved / total
+    return share
+
+
+def integrated_starlight_S10(gal_lon_deg, gal_lat_deg, *, fainter_than_mag=8.0) -> np.ndarray:
+    """Integrated starlight brightness in S10(V) units (V = 10 stars per square degree).
+
+    Parameters
+    ----------
+    gal_lon_deg, gal_lat_deg : array_like
+        Galactic longitude and latitude, degrees.
+    fainter_than_mag : float or None
+        Count only stars fainter than this V (those the renderer does not draw as points). The share
+        of the catalogue's stars brighter than it is measured per 10° band of |b| and removed
+        (stars to V = 8 carry 20 % of the model's total at |b| < 10°, 42-63 % at |b| > 40°).
+        None: all stars.
+
+    Notes
+    -----
+    Model (ours): the slab law of ``_isl_shape_S10`` through 30 S10 at the poles and 160-640 S10 in the
+    plane (Schlyter), scaled by 1.24 so that the whole sky holds 450 V = 0 stars (V_total = −6.63,
+    Sky & Telescope); after scaling: 37 S10 at the poles, 198 (l = 180°) to 793 S10 (l = 0°) in the
+    plane. It is smooth: the dark lanes, the Cygnus and Carina clouds and the bulge are not in it.
+    # NOTE: the paper uses a constant instead (§2.2).
+    """
+    total = _isl_shape_S10(gal_lon_deg, gal_lat_deg) * _isl_normalisation()
+    if fainter_than_mag is None:
+        return total
+    share = _resolved_share(float(fainter_than_mag))
+    centres = 0.5 * (_B_EDGES[:-1] + _B_EDGES[1:])
+    s = np.interp(np.abs(np.asarray(gal_lat_deg, dtype=np.float64)), centres, share)
+    return total * np.clip(1.0 - s, 0.0, 1.0)
+
+
+#: B−V of integrated starlight: the flux-weighted mean B−V of the catalogue's 7 < V ≤ 8 stars
+#: (0.698, measured from data/stars_xhip_v8.npz), i.e. T = 5564 K by eq. 8.
+ISL_BV = 0.698
+
+
+@functools.lru_cache(maxsize=1)
+def _isl_unit_spectrum() -> np.ndarray:
+    """Planck shape at T(ISL_BV) scaled to the luminance of 1 S10(V), W m⁻² sr⁻¹ nm⁻¹."""
+    shape = spectra.blackbody_spectrum(star_temperature_K(ISL_BV))
+    out = shape * (S10_LUMINANCE_CD_M2 / float(shape @ _ybar_weights()))
+    out.setflags(write=False)
+    return out
+
+
+def integrated_starlight_radiance(gal_lon_deg, gal_lat_deg, *, fainter_than_mag=8.0,
+                                  normalisation: str = "measured") -> np.ndarray:
+    """Diffuse spectral radiance of integrated starlight, (..., 40), W m⁻² sr⁻¹ nm⁻¹.
+
+    Parameters
+    ----------
+    gal_lon_deg, gal_lat_deg : array_like
+        Galactic longitude and latitude in degrees (see :func:`equatorial_to_galactic`).
+    fainter_than_mag : float or None
+        See :func:`integrated_starlight_S10`; default 8.0, the catalogue's limit, so that adding the
+        catalogue's stars as points gives the whole starlight once.
+    normalisation : {"measured", "Jensen2001"}
+        "measured": S10 brightness of :func:`integrated_starlight_S10` at the luminance of
+        1 S10 = 8.34e-7 cd/m². The whole-sky mean irradiance π⟨L⟩ of the unresolved part
+        (V > 8) is then 2.00e-4 lux = 1.01e-6 W/m² (380-780 nm), 34× the paper's 3e-8 W/m²;
+        with all stars (``fainter_than_mag=None``) 2.86e-4 lux = 1.44e-6 W/m², 48×.
+        "Jensen2001": the same sky pattern scaled so that π⟨L⟩ over 380-780 nm is the paper's 3e-8 W/m².
+
+    Notes
+    -----
+    Spectrum: Planck's law at 5564 K (``ISL_BV`` through eq. 8). The measured normalisation follows
+    the star totals cited at ``ISL_TOTAL_ZERO_MAG_STARS``; the paper's figure 3 value is 34 times
+    lower than the light of all stars fainter than V = 8, and we could not trace its origin.
+    # NOTE: the paper's constant is kept available as ``normalisation="Jensen2001"``.
+    """
+    s10 = integrated_starlight_S10(gal_lon_deg, gal_lat_deg, fainter_than_mag=fainter_than_mag)
+    L = s10[..., None] * _isl_unit_spectrum()
+    if normalisation == "measured":
+        return L
+    if normalisation == "Jensen2001":
+        return L * (ISL_PAPER_IRRADIANCE_W_M2 / _mean_irradiance_W_m2(fainter_than_mag))
+    raise ValueError(f"normalisation must be one of 'measured', 'Jensen2001'; got {normalisation!r}")
+
+
+@functools.lru_cache(maxsize=8)
+def _mean_irradiance_W_m2(fainter_than_mag) -> float:
+    """π × whole-sky mean of the measured ISL radiance, integrated over 380-780 nm, W/m²."""
+    b = np.linspace(-89.75, 89.75, 360)[:, None]
+    l = np.linspace(0.5, 359.5, 360)[None, :]
+    w = np.cos(np.radians(b)) * np.ones_like(l)
+    s10 = integrated_starlight_S10(l, b, fainter_than_mag=fainter_than_mag)
+    mean_s10 = float(np.sum(s10 * w) / np.sum(w))
+    return np.pi * mean_s10 * float(_isl_unit_spectrum().sum()) * spectra.BAND_WIDTH_NM

@@ -1,0 +1,258 @@
+"""Tests for render_stub.moon: photometric functions, albedo map, eq. 1, disk renderer, moonlight."""
+
+import numpy as np
+import pytest
+
+from render_stub import moon, spectra
+
+MEAN_D = moon.MOON_MEAN_DISTANCE_KM
+
+
+def geom(alpha, waxing=True, **kw):
+    g = moon.simple_moon_geometry(alpha, waxing=waxing, **kw)
+    return g
+
+
+def irr_geom(alpha, waxing=True, **kw):
+    return geom(alpha, waxing, **kw)
+
+
+# ---------------------------------------------------------------- photometric functions (eqs. 2-5)
+
+def test_retrodirective_B_literals():
+    # α = 60°, g = 0.6 by hand: tan α = 1.7320508, e^(−g/tan α) = e^(−0.3464102) = 0.7072224,
+    # B = 2 − (1.7320508/1.2)(1 − 0.7072224)(3 − 0.7072224) = 2 − 0.9689006 = 1.0310994.
+    assert moon.retrodirective_B_Hapke1963(np.radians(60.0)) == pytest.approx(1.0310994, abs=1e-7)
+    assert moon.retrodirective_B_Hapke1963(0.0) == 2.0                  # opposition limit
+    assert moon.retrodirective_B_Hapke1963(1e-12) == pytest.approx(2.0)
+    assert moon.retrodirective_B_Hapke1963(np.radians(120.0)) == 1.0
+    # Continuous at 90°: the bracket → (tanα/2g)(g/tanα)(2) = 1.
+    assert moon.retrodirective_B_Hapke1963(np.radians(89.9)) == pytest.approx(1.0, abs=1e-3)
+    # Monotonic fall from 2 to 1, symmetric in α.
+    b = moon.retrodirective_B_Hapke1963(np.radians(np.linspace(0, 90, 91)))
+    assert np.all(np.diff(b) < 0)
+    assert moon.retrodirective_B_Hapke1963(-0.3) == moon.retrodirective_B_Hapke1963(0.3)
+
+
+def test_scattering_S_literals():
+    # S(60°) = [sin 60° + (2π/3) cos 60°]/π + 0.1 (1 − 0.5)² = 1.9132229/π + 0.025 = 0.6339978.
+    assert moon.scattering_S_Hapke1963(np.radians(60.0)) == pytest.approx(0.6339978, abs=1e-7)
+    assert moon.scattering_S_Hapke1963(0.0) == pytest.approx(1.0)
+    assert moon.scattering_S_Hapke1963(np.pi) == pytest.approx(0.4)    # 4t
+    assert moon.scattering_S_Hapke1963(np.pi, t=0.0) == pytest.approx(0.0, abs=1e-15)
+
+
+def test_brdf_literals():
+    # α = 0, θi = θr = 0: (2/3π) K · 2 · 1 / 2 = 2K/(3π) = 0.0152789 for K = 0.072.
+    assert moon.brdf_Hapke_LommelSeeliger(1.0, 1.0, 0.0, 0.072) == pytest.approx(0.0152789, abs=1e-7)
+    # cos i = 0.5, cos r = 1, α = 60°: (2/3π)(0.072)(1.0310994)(0.6339978)/(1 + 2) = 0.0033293417.
+    assert moon.brdf_Hapke_LommelSeeliger(0.5, 1.0, np.radians(60.0), 0.072) == pytest.approx(
+        0.0033293417, rel=1e-8)
+    # Dark where unlit or unseen; linear in the albedo; spectral albedo broadcasts.
+    assert moon.brdf_Hapke_LommelSeeliger(-0.1, 1.0, 0.5, 0.1) == 0.0
+    assert moon.brdf_Hapke_LommelSeeliger(0.5, 0.0, 0.5, 0.1) == 0.0
+    k = np.array([0.05, 0.1])
+    f = moon.brdf_Hapke_LommelSeeliger(np.array([[0.3], [0.9]]), 0.7, 0.4, k)
+    assert f.shape == (2, 2)
+    assert f[0, 1] == pytest.approx(2 * f[0, 0])
+
+
+def test_lommel_seeliger_phase_function():
+    # Φ(90°) = 1 − sin45° tan45° ln cot 22.5° = 1 − 0.7071068 · 0.8813736 = 0.3767748.
+    assert moon.lommel_seeliger_phase_function(90.0) == pytest.approx(0.3767748, abs=1e-7)
+    assert moon.lommel_seeliger_phase_function(0.0) == 1.0
+    assert moon.lommel_seeliger_phase_function(180.0) == 0.0
+
+
+def test_eq1_is_the_lommel_seeliger_disk_integral():
+    # Independent check of eq. 1's phase law: integrate a sphere with radiance ∝ μ0/(μ0 + μ)
+    # (Lommel-Seeliger) over its projected disk, numerically.
+    n = 600
+    x = (np.arange(n) + 0.5) / n * 2 - 1
+    X, Y = np.meshgrid(x, x)
+    r2 = X * X + Y * Y
+    mu = np.sqrt(np.clip(1 - r2, 0, 1))
+    inside = r2 < 1
+    def flux(alpha_deg):
+        a = np.radians(alpha_deg)
+        mu0 = X * np.sin(a) + mu * np.cos(a)
+        lit = inside & (mu0 > 0)
+        return np.sum(mu0[lit] / (mu0[lit] + mu[lit]))
+    f0 = flux(0.0)
+    for a in (30.0, 60.0, 90.0, 120.0):
+        assert flux(a) / f0 == pytest.approx(float(moon.lommel_seeliger_phase_function(a)), rel=5e-3)
+
+
+# ---------------------------------------------------------------- albedo map and tilt
+
+def test_albedo_map_statistics():
+    a = moon.load_albedo_map()
+    assert a.shape == (1024, 2048) and a.dtype == np.float32 and np.all(np.isfinite(a))
+    lat = np.radians(90 - (np.arange(1024) + 0.5) * 180 / 1024)[:, None]
+    lon = np.radians(-180 + (np.arange(2048) + 0.5) * 360 / 2048)[None, :]
+    w = np.cos(lat) * np.clip(np.cos(lat) * np.cos(lon), 0, None)
+    assert np.sum(a * w) / np.sum(w) == pytest.approx(0.072, abs=2e-4)   # Earth-facing disk mean
+    # Range like the paper's "5-6 % for crater floors to almost 18 %" (ours: 2.6-14.9 %).
+    assert 0.02 < a.min() < 0.06 and 0.12 < a.max() < 0.18
+    # Maria dark, highlands and ray craters bright, at the right places (lon east +, 0 at the centre).
+    K = lambda lat_deg, lon_deg: float(moon.moon_albedo(lat_deg, lon_deg)[..., 20]
+                                       / moon.albedo_tilt()[20])
+    assert K(17.0, 59.1) < 0.055          # Mare Crisium
+    assert K(8.5, 31.4) < 0.06            # Mare Tranquillitatis
+    assert K(0.0, 180.0) > 0.09           # far-side highlands
+    assert K(-43.3, -11.2) > 0.11         # Tycho
+    assert K(17.0, -59.1) < K(-30.0, 10.0)  # Procellarum darker than the southern highlands
+    with pytest.raises(ValueError):
+        a[0, 0] = 1.0
+
+
+def test_albedo_tilt():
+    t = moon.albedo_tilt()
+    w = spectra.WAVELENGTHS_NM
+    assert np.interp(700.0, w, t) / np.interp(400.0, w, t) == pytest.approx(2.0, rel=1e-12)
+    sun_y = spectra.solar_spectral_irradiance_ASTMG173() * spectra.cmfs_CIE1931_2deg()[:, 1]
+    assert np.sum(sun_y * t) / np.sum(sun_y) == pytest.approx(1.0, rel=1e-12)
+    # Colour check: the tilt reddens B−V by −2.5 log10(tilt(440)/tilt(550)) = 0.30 mag; the Moon's
+    # B−V is 0.92 (Allen) against the Sun's 0.65 (Ramírez et al. 2012): 0.27 mag.
+    dbv = -2.5 * np.log10(np.interp(440.0, w, t) / np.interp(550.0, w, t))
+    assert dbv == pytest.approx(0.27, abs=0.05)
+
+
+# ---------------------------------------------------------------- eq. 1 and earthlight
+
+def test_eq1_full_moon_literal():
+    # (2/3)(0.072)(1737.4/384400)² × 133,114 lux (the Sun from our table) = 0.1305 lux; the Earth is
+    # new at full Moon, so earthlight adds nothing.
+    e = moon.moon_irradiance_Jensen2001(0.0, MEAN_D)
+    assert spectra.spectrum_to_xyzv(e)[1] == pytest.approx(0.13053, rel=1e-3)
+    assert moon.moon_irradiance_Jensen2001(np.array([0.0, 90.0]), MEAN_D).shape == (2, 40)
+    assert np.all(moon.moon_irradiance_Jensen2001(180.0, MEAN_D) == 0.0)
+
+
+def test_earth_irradiance_at_moon():
+    # Full Earth: (2/3)(0.3)(6371/384400)² × 133,114 lux = 7.313 lux; new Earth: 0.
+    e = moon.earth_irradiance_at_moon(0.0, MEAN_D)
+    assert spectra.spectrum_to_xyzv(e)[1] == pytest.approx(7.313, rel=1e-3)
+    assert np.all(moon.earth_irradiance_at_moon(180.0, MEAN_D) == 0.0)
+    # Half Earth: Lambert-sphere phase law 1/π.
+    assert spectra.spectrum_to_xyzv(moon.earth_irradiance_at_moon(90.0, MEAN_D))[1] == pytest.approx(
+        7.313 / np.pi, rel=1e-3)
+
+
+# ---------------------------------------------------------------- disk renderer
+
+def test_disk_shape_and_coverage():
+    img = moon.render_moon_disk(96, **geom(0.0))
+    assert img.shape == (96, 96, 40) and img.dtype == np.float32
+    assert np.all(img[0, 0] == 0) and np.all(img[-1, -1] == 0)          # corners outside the disk
+    lit = img[..., 20] > 0
+    assert lit.sum() == pytest.approx(np.pi / 4 * 96 * 96, rel=0.02)     # disk fills the frame
+    xyzv = moon.moon_disk_xyzv(96, **geom(0.0))
+    np.testing.assert_allclose(spectra.spectrum_to_xyzv(img), xyzv, rtol=1e-4, atol=1e-6)
+
+
+def test_disk_orientation_waxing_and_axis():
+    g = geom(90.0, waxing=True)
+    y = moon.moon_disk_xyzv(64, **g)[..., 1]
+    assert y[:, 40:].sum() > 50 * y[:, :24].sum()   # waxing, north up: lit on the right (east)
+    y = moon.moon_disk_xyzv(64, **{**g, "axis_angle_deg": 90.0})[..., 1]
+    assert y[:24, :].sum() > 50 * y[40:, :].sum()   # north turned to the left: east is up
+    y = moon.moon_disk_xyzv(64, **geom(90.0, waxing=False))[..., 1]
+    assert y[:, :24].sum() > 50 * y[:, 40:].sum()   # waning: lit on the left
+
+
+def test_disk_albedo_mapping_matches_selenography():
+    # At full Moon the radiance is K · (const) · cos θr / 2: dividing by cos θr recovers the albedo
+    # map at the orthographic position lat = asin(y), lon = atan2(x, z) (perspective differs by 0.5 %).
+    n = 128
+    g = geom(0.0)
+    L = moon.moon_disk_xyzv(n, earthshine=False, supersample=1, **g)[..., 1].astype(float)
+    c = (np.arange(n) + 0.5) / n * 2 - 1
+    X, Y = np.meshgrid(c, -c)
+    Z = np.sqrt(np.clip(1 - X**2 - Y**2, 0, 1))
+    m = (X**2 + Y**2) < 0.8**2
+    lat, lon = np.degrees(np.arcsin(Y[m])), np.degrees(np.arctan2(X[m], Z[m]))
+    k_true = moon._sample_map(moon._albedo_pyramid()[3], lat, lon)
+    k_mirror = moon._sample_map(moon._albedo_pyramid()[3], lat, -lon)
+    ratio = L[m] / Z[m]
+    assert np.corrcoef(ratio, k_true)[0, 1] > 0.95
+    assert np.corrcoef(ratio, k_mirror)[0, 1] < 0.6
+
+
+def test_disk_integral_is_the_irradiance():
+    g = geom(60.0)
+    fov = 0.6
+    img = moon.render_moon_disk(256, fov_deg=fov, **g)
+    e_img = np.tensordot(moon.pixel_solid_angle_sr(256, fov), img.astype(float), axes=([0, 1], [0, 1]))
+    e = moon.moon_spectral_irradiance(**irr_geom(60.0))
+    np.testing.assert_allclose(e_img, e, rtol=3e-3)
+    # Solid angle of the frame: a 0.6° square is (0.6°)² within 1e-5.
+    assert moon.pixel_solid_angle_sr(256, fov).sum() == pytest.approx(np.radians(0.6) ** 2, rel=1e-5)
+
+
+def test_geometry_checks():
+    g = geom(30.0)
+    with pytest.raises(ValueError):
+        moon.render_moon_disk(8, **{**g, "sub_solar_lon_deg": 60.0})     # 30° phase vs 60° apart
+    with pytest.raises(ValueError):
+        moon.render_moon_disk(8, **{**g, "phase_angle_deg": -5.0, "sub_solar_lon_deg": -5.0})
+    with pytest.raises(ValueError):
+        moon.render_moon_disk(8, **{**g, "distance_km": 1000.0})
+
+
+# ---------------------------------------------------------------- moonlight vs measurements
+
+@pytest.mark.parametrize("waxing", [True, False])
+def test_phase_curve_within_0p2_mag_of_measured(waxing):
+    # Krisciunas & Schaefer 1991 (after Allen): m(α) = −12.73 + 0.026|α| + 4e-9 α⁴ at mean distance.
+    # bench/moon_phase_curve.py measured a worst error of 0.181 mag over 10-150° (5° steps).
+    for a in (10.0, 20.0, 40.0, 60.0, 90.0, 100.0, 120.0, 140.0, 150.0):
+        m = moon.moon_magnitude_v(**irr_geom(a, waxing))
+        assert m == pytest.approx(float(moon.moon_magnitude_KrisciunasSchaefer1991(a)), abs=0.2), a
+
+
+def test_waxing_brighter_than_waning_at_quarter():
+    # More maria (Oceanus Procellarum) are lit after full Moon: waning quarter is fainter.
+    assert moon.moon_magnitude_v(**irr_geom(90.0, True)) < moon.moon_magnitude_v(**irr_geom(90.0, False)) - 0.05
+
+
+def test_full_moon_illuminance_and_distance_scaling():
+    e_mean = moon.moon_illuminance_lux(**irr_geom(0.0))
+    # Measured curve at α = 0: 2.54e-6 · 10^(0.4 · 12.73) = 0.314 lux; ours 0.376 (opposition term B).
+    assert 0.3 < e_mean < 0.4
+    e5 = moon.moon_illuminance_lux(**irr_geom(5.0))
+    assert 0.28 < e5 < 0.36
+    e_peri = moon.moon_illuminance_lux(**irr_geom(0.0, distance_km=356500.0))
+    assert e_peri / e_mean == pytest.approx((MEAN_D / 356500.0) ** 2, rel=2e-3)
+    e_far_sun = moon.moon_illuminance_lux(**irr_geom(0.0, sun_distance_km=2 * moon.AU_KM))
+    assert e_far_sun / e_mean == pytest.approx(0.25, rel=1e-6)
+
+
+def test_earthshine_share():
+    def share(a):
+        g = irr_geom(a)
+        return 1 - moon.moon_illuminance_lux(**g, earthshine=False) / moon.moon_illuminance_lux(**g)
+    assert share(0.0) == pytest.approx(0.0, abs=1e-12)     # new Earth at full Moon
+    assert share(90.0) < 0.002
+    assert 0.2 < share(170.0) < 0.4                         # thin crescent: measured 29 %
+    # The dark side of a crescent is lit only by the Earth.
+    img = moon.moon_disk_xyzv(96, **geom(150.0))[..., 1]
+    dark = img[48, 10]                                     # west side, unlit by the Sun
+    assert dark > 0
+    off = moon.moon_disk_xyzv(96, earthshine=False, **geom(150.0))[..., 1][48, 10]
+    assert off == 0.0
+
+
+def test_irradiance_is_cached_and_copy():
+    g = irr_geom(45.0)
+    a = moon.moon_spectral_irradiance(**g)
+    a[:] = 0
+    assert np.all(moon.moon_spectral_irradiance(**g) > 0)
+
+
+def test_docstring_examples():
+    import doctest
+
+    from render_stub import moon as module
+
+    assert doctest.testmod(module).failed == 0
