@@ -1,0 +1,220 @@
+"""Accuracy and speed of render_stub.astro / render_stub.planets against astropy.
+
+Prints, for random instants 1962-01-02 .. 2026-10-01 (the span of the IERS EOP C04 table shipped
+with astropy-iers-data) and random places at latitudes −89°..+89°, elevations 0-4000 m:
+
+- max and RMS angular error (arcsec) of apparent topocentric positions (AltAz, no refraction)
+  of the Sun, the Moon, the five naked-eye planets and catalogue stars, and the distance error;
+- residuals against Meeus' Examples 47.a, 48.a and 53.a;
+- the Moon's sub-observer point against the IAU/WGCCRE 2009 rotation model;
+- the Espenak & Meeus 2006 ΔT model against the measured IERS ΔT;
+- timings, with the ratio to astropy (the peer) measured in the same run.
+
+The reference is astropy 8.0 with its builtin ephemeris (ERFA epv00/moon98/plan94, the same
+series) and the IERS-B table (its default offline IERS-A table starts in 1973 and clamps
+UT1−UTC before that). Usage: ``python bench/astro_accuracy.py [--n 500] [--seed 1]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+
+import erfa
+import numpy as np
+
+
+def _sep_arcsec(alt1, az1, alt2, az2):
+    a1, z1, a2, z2 = (np.radians(np.asarray(x, dtype=float)) for x in (alt1, az1, alt2, az2))
+    v1 = np.stack([np.cos(a1) * np.sin(z1), np.cos(a1) * np.cos(z1), np.sin(a1)], -1)
+    v2 = np.stack([np.cos(a2) * np.sin(z2), np.cos(a2) * np.cos(z2), np.sin(a2)], -1)
+    cross = np.linalg.norm(np.cross(v1, v2), axis=-1)
+    return np.degrees(np.arctan2(cross, np.sum(v1 * v2, axis=-1))) * 3600.0
+
+
+def _best_of(func, repeat=5):
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        func()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _wrap(x):
+    return (np.asarray(x) + 180.0) % 360.0 - 180.0
+
+
+def _iau2009_moon_rotation(d):
+    """GCRS → Moon body frame, Archinal et al. 2011 (WGCCRE 2009); d = TDB days from J2000."""
+    T = d / 36525.0
+    E = np.radians(np.array([
+        125.045 - 0.0529921 * d, 250.089 - 0.1059842 * d, 260.008 + 13.0120009 * d,
+        176.625 + 13.3407154 * d, 357.529 + 0.9856003 * d, 311.589 + 26.4057084 * d,
+        134.963 + 13.0649930 * d, 276.617 + 0.3287146 * d, 34.226 + 1.7484877 * d,
+        15.134 - 0.1589763 * d, 119.743 + 0.0036096 * d, 239.961 + 0.1643573 * d,
+        25.053 + 12.9590088 * d]))
+    s, c = np.sin(E), np.cos(E)
+    ra = (269.9949 + 0.0031 * T - 3.8787 * s[0] - 0.1204 * s[1] + 0.0700 * s[2]
+          - 0.0172 * s[3] + 0.0072 * s[5] - 0.0052 * s[9] + 0.0043 * s[12])
+    de = (66.5392 + 0.0130 * T + 1.5419 * c[0] + 0.0239 * c[1] - 0.0278 * c[2]
+          + 0.0068 * c[3] - 0.0029 * c[5] + 0.0009 * c[6] + 0.0008 * c[9] - 0.0009 * c[12])
+    W = (38.3213 + 13.17635815 * d - 1.4e-12 * d * d + 3.5610 * s[0] + 0.1208 * s[1]
+         - 0.0642 * s[2] + 0.0158 * s[3] + 0.0252 * s[4] - 0.0066 * s[5] - 0.0047 * s[6]
+         - 0.0046 * s[7] + 0.0028 * s[8] + 0.0052 * s[9] + 0.0040 * s[10] + 0.0019 * s[11]
+         - 0.0044 * s[12])
+    r = np.broadcast_to(np.eye(3), d.shape + (3, 3))
+    r = erfa.rz(np.radians(90.0 + ra), r)
+    r = erfa.rx(np.radians(90.0 - de), r)
+    return erfa.rz(np.radians(W), r)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=500, help="random instants/places (default 500)")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+
+    # import time of render_stub.astro, fresh interpreter
+    code = ("import time; t = time.perf_counter(); import render_stub.astro; "
+            "print(time.perf_counter() - t)")
+    import_s = min(float(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                        text=True, check=True).stdout) for _ in range(3))
+
+    from render_stub import astro, planets
+
+    t0 = time.perf_counter()
+    astro._eop_table()
+    iers_load_s = time.perf_counter() - t0
+
+    from astropy.utils import iers
+
+    iers.conf.auto_download = False
+    iers.conf.auto_max_age = None
+    iers.earth_orientation_table.set(iers.IERS_B.open())
+    import astropy.units as u
+    from astropy.coordinates import AltAz, EarthLocation, SkyCoord, get_body
+    from astropy.time import Time
+
+    rng = np.random.default_rng(args.seed)
+    n = args.n
+    jd = rng.uniform(Time("1962-01-02").jd, Time("2026-10-01").jd, n)
+    iso = [s + "Z" for s in Time(jd, format="jd", scale="utc").isot]
+    at = Time([s[:-1] for s in iso], scale="utc")
+    lat = rng.uniform(-89.0, 89.0, n)
+    lon = rng.uniform(-180.0, 180.0, n)
+    h = rng.uniform(0.0, 4000.0, n)
+    loc = EarthLocation.from_geodetic(lon * u.deg, lat * u.deg, h * u.m)
+    frame = AltAz(obstime=at, location=loc, pressure=0 * u.hPa)
+    t = astro.parse_time(iso)
+
+    dut = ((t.ut11 - at.ut1.jd1) + (t.ut12 - at.ut1.jd2)) * 86400.0
+    modern = at.jd >= Time("1972-01-01T00:00:00").jd  # after the drifting-UTC era
+
+    print(f"render_stub.astro accuracy vs astropy (builtin ephemeris, IERS-B), {n} random "
+          f"instants 1962-2026, latitudes -89..+89")
+    print(f"{'object':<10}{'max arcsec':>12}{'rms arcsec':>12}{'max* mas':>10}{'max dist km':>13}"
+          f"{'ours ms':>10}{'astropy ms':>12}{'ratio':>8}")
+    for body in ("sun", "moon", *planets.PLANETS):
+        t_ref = time.perf_counter()
+        ref = get_body(body, at, loc).transform_to(frame)
+        t_ref = time.perf_counter() - t_ref
+        if body == "sun":
+            fn = lambda: astro.sun_position(t, lat, lon, h)  # noqa: E731
+        elif body == "moon":
+            fn = lambda: astro.moon_position(t, lat, lon, h)  # noqa: E731
+        else:
+            fn = lambda b=body: planets.planet_position(b, t, lat, lon, h)  # noqa: E731
+        t_ours = _best_of(fn, 3)
+        mine = fn()
+        sep = _sep_arcsec(mine.altitude_deg, mine.azimuth_deg, ref.alt.deg, ref.az.deg)
+        dd = np.abs(mine.distance_km - ref.distance.to(u.km).value)
+        print(f"{body:<10}{sep.max():>12.5f}{np.sqrt(np.mean(sep ** 2)):>12.5f}"
+              f"{sep[modern].max() * 1e3:>10.3f}{dd.max():>13.4g}"
+              f"{t_ours * 1e3:>10.2f}{t_ref * 1e3:>12.1f}{t_ref / t_ours:>8.0f}x")
+
+    # stars: random fields at 20 of the instants, plus named stars
+    seps = []
+    for i in range(0, n, max(1, n // 20)):
+        ra = rng.uniform(0, 360, 2000)
+        dec = np.degrees(np.arcsin(rng.uniform(-1, 1, 2000)))
+        ref = SkyCoord(ra * u.deg, dec * u.deg).transform_to(
+            AltAz(obstime=at[i], location=loc[i], pressure=0 * u.hPa))
+        alt, az = astro.star_altaz(ra, dec, iso[i], lat[i], lon[i], h[i])
+        seps.append(_sep_arcsec(alt, az, ref.alt.deg, ref.az.deg))
+    seps = np.concatenate(seps)
+    print(f"{'stars':<10}{seps.max():>12.5f}{np.sqrt(np.mean(seps ** 2)):>12.5f}"
+          f"{'':>23}   ({seps.size} star-instants)")
+    print(f"* max over the {int(modern.sum())} instants from 1972 on, in milliarcseconds")
+    print(f"UT1 vs astropy: 1972-2026 max |dUT1| {np.abs(dut[modern]).max() * 1e6:.3f} µs; "
+          f"1962-1971 max {np.abs(dut[~modern]).max() * 1e3:.2f} ms (1 ms of UT1 = 0.015\" of"
+          " Earth rotation)")
+    print("  Before 1972 astropy (erfa.utcut1) holds TAI-UTC at its 0h value for the whole day"
+          " (2.6 ms/day off in the drifting-UTC era) and interpolates UT1-UTC across the 0.108 s"
+          " UTC step of 1972-01-01; render_stub.astro interpolates UT1-TAI. The Sun's extra few"
+          " tenths of an arcsecond are astropy deflecting the Sun's light by the Sun itself.")
+    print("  Both sides use the same ERFA series, so this measures the reduction, not the"
+          " ephemerides: moon98 is 2.9\" RMS, 18\" worst from ELP/MPP02 1950-2100 (ERFA notes).")
+
+
+    # Moon geometry against independent formulations
+    print("\nMoon: Meeus examples (1992-04-12 0h TD) and the IAU 2009 rotation model")
+    tm = astro.Time.from_jd_tt(2448724.5)
+    lam, beta, dist, lam_app = astro.moon_ecliptic_of_date(tm)
+    print(f"  Ex. 47.a  dλ = {(lam - 133.162655) * 3600:+.3f}\"  dβ = {(beta + 3.229126) * 3600:+.3f}\""
+          f"  dΔ = {dist - 368409.7:+.3f} km  dλ_app = {(lam_app - 133.167265) * 3600:+.3f}\"")
+    g = astro.moon_geometry(tm, 0.0, 0.0, geocentric=True)
+    print(f"  Ex. 48.a  di = {(g.phase_angle_deg - 69.0756) * 3600:+.2f}\"  "
+          f"dk = {g.illuminated_fraction - 0.6786:+.5f}  dχ = {g.bright_limb_pa_deg - 285.0:+.3f}°")
+    lib = astro.geocentric_librations(tm)
+    print(f"  Ex. 53.a  l' {lib.l_optical_deg:+.4f} (-1.206)  b' {lib.b_optical_deg:+.4f} (+4.194)"
+          f"  l {lib.l_deg:+.4f} (-1.23)  b {lib.b_deg:+.4f} (+4.20)  P {lib.axis_pa_deg:.4f}"
+          f" (15.08)  l0 {lib.sub_solar_lon_deg:.4f} (67.89)  b0 {lib.sub_solar_lat_deg:.4f}"
+          " (1.46)")
+    moon = get_body("moon", at, loc)
+    v = moon.cartesian.xyz.to(u.km).value.T
+    rot = _iau2009_moon_rotation(at.tdb.jd - 2451545.0)
+    blon, blat = erfa.c2s(np.einsum("nij,nj->ni", rot, -v))
+    gm = astro.moon_geometry(t, lat, lon, h)
+    dl = _wrap(gm.sub_observer_lon_deg - np.degrees(blon))
+    db = gm.sub_observer_lat_deg - np.degrees(blat)
+    geo = astro.moon_geometry(t, lat, lon, h, geocentric=True)
+    print(f"  sub-observer point vs IAU 2009 model: lon max {np.abs(dl).max():.4f}° rms "
+          f"{np.sqrt(np.mean(dl ** 2)):.4f}°, lat max {np.abs(db).max():.4f}° rms "
+          f"{np.sqrt(np.mean(db ** 2)):.4f}° (diurnal libration, topocentric − geocentric: up to "
+          f"{np.abs(geo.sub_observer_lat_deg - gm.sub_observer_lat_deg).max():.2f}°)")
+
+    # ΔT model vs measured
+    years = np.arange(1962, 2027)
+    meas = np.array([float(astro.parse_time(f"{y}-07-01T00:00:00Z").delta_t_s) for y in years])
+    model = astro.delta_t_espenak_meeus_2006(years + 0.5)
+    past = years < 2005
+    print(f"\nΔT: Espenak & Meeus 2006 − IERS, 1962-2004: max {np.abs(model - meas)[past].max():.3f} s;"
+          f" 2026: {model[-1] - meas[-1]:+.2f} s (the 2005-2050 polynomial's excess, removed by"
+          " anchoring the extrapolation to the IERS series)")
+
+    # speed
+    ra = rng.uniform(0, 360, 40000)
+    dec = np.degrees(np.arcsin(rng.uniform(-1, 1, 40000)))
+    t1 = astro.parse_time("2026-12-12T21:00:00+01:00")
+    ours = _best_of(lambda: astro.star_altaz(ra, dec, t1, 48.0, 11.0, 500.0), 5)
+    at1 = Time("2026-09-12T20:00:00", scale="utc")
+    loc1 = EarthLocation.from_geodetic(11.0 * u.deg, 48.0 * u.deg, 500 * u.m)
+    c = SkyCoord(ra * u.deg, dec * u.deg)
+    t_ref = _best_of(lambda: c.transform_to(AltAz(obstime=at1, location=loc1,
+                                                  pressure=0 * u.hPa)), 2)
+    eph = _best_of(lambda: astro.ephemeris("2026-12-12T21:00:00+01:00", 48.0, 11.0, 500.0), 5)
+    mg = _best_of(lambda: astro.moon_geometry("2026-12-12T20:00:00Z", 48.0, 11.0, 500.0), 5)
+    print("\nspeed")
+    print(f"  star_altaz, 40,000 stars, one instant: {ours * 1e3:.1f} ms "
+          f"(astropy {t_ref * 1e3:.0f} ms, ratio {t_ref / ours:.0f}x)")
+    print(f"  ephemeris(), one instant (after the first call): {eph * 1e3:.1f} ms")
+    print(f"  moon_geometry(), one instant: {mg * 1e3:.2f} ms")
+    print(f"  import render_stub.astro (fresh interpreter, best of 3): {import_s * 1e3:.0f} ms;"
+          f" IERS table load (once, lazy): {iers_load_s * 1e3:.0f} ms")
+
+
+if __name__ == "__main__":
+    main()
