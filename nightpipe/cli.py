@@ -406,6 +406,115 @@ def ocio_build_cmd(out_dir):
     click.echo(str(path))
 
 
+# ------------------------------------------------------------------------------------ ephemeris
+
+
+def _check_observer(lat, lon):
+    if not -90.0 <= lat <= 90.0:
+        raise NightpipeUsageError(f"--lat {lat:g} is out of range: latitude is −90..90 degrees")
+    if not -180.0 <= lon <= 360.0:
+        raise NightpipeUsageError(f"--lon {lon:g} is out of range: longitude is −180..360 degrees (east +)")
+
+
+def _catalog_stars(hips):
+    """{hip: (ra, dec, V, B−V)} from the shipped catalog; unknown numbers are an error."""
+    import numpy as np
+
+    from render_stub.stars import load_catalog
+
+    cat = load_catalog()
+    index = {int(h): i for i, h in enumerate(np.asarray(cat.hip))}
+    out = {}
+    for h in hips:
+        if h not in index:
+            raise click.ClickException(
+                f"HIP {h} is not in the star catalog (Hipparcos stars to V 8, d3-celestial/XHIP)"
+            )
+        i = index[h]
+        out[h] = (float(cat.ra_deg[i]), float(cat.dec_deg[i]), float(cat.vmag[i]), float(cat.bv[i]))
+    return out
+
+
+@cli.command()
+@click.option("--lat", type=float, required=True, metavar="DEG", help="Geodetic latitude, north +.")
+@click.option("--lon", type=float, required=True, metavar="DEG", help="Longitude, east +.")
+@click.option("--elevation", type=float, default=0.0, show_default=True, metavar="M")
+@click.option("--time", "time_iso", required=True, metavar="ISO",
+              help="ISO 8601 time, UTC (Z) or with an offset, e.g. 2026-12-12T22:00:00+01:00.")
+@click.option("--no-refraction", is_flag=True, help="Geometric altitudes (no atmospheric refraction).")
+@click.option("--star", "stars", multiple=True, type=int, metavar="HIP",
+              help="Also give this Hipparcos star (repeatable).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def ephemeris(lat, lon, elevation, time_iso, no_refraction, stars, as_json):
+    """Sun, Moon, planets (and stars) for a place and time: altitude, azimuth (north through east),
+    distance, V magnitude; the Moon's phase and illuminance."""
+    from render_stub import astro
+
+    _check_observer(lat, lon)
+    star_data = _catalog_stars(stars) if stars else None
+    res = astro.ephemeris(time_iso, lat, lon, elevation, refraction=not no_refraction, stars=star_data)
+    if as_json:
+        click.echo(json.dumps(res, indent=2))
+    else:
+        click.echo(astro.format_ephemeris_table(res))
+
+
+@cli.command()
+@click.option("--lat", type=float, required=True, metavar="DEG")
+@click.option("--lon", type=float, required=True, metavar="DEG")
+@click.option("--elevation", type=float, default=0.0, show_default=True, metavar="M")
+@click.option("--time", "time_iso", required=True, metavar="ISO")
+@click.option("--size", default=512, show_default=True, metavar="PX", help="Image width and height.")
+@click.option("--fov", type=float, metavar="DEG", help="Field of view (default: the Moon fills the frame).")
+@click.option("--no-earthshine", is_flag=True, help="Leave out the light of the Earth.")
+@click.option("-o", "--output", required=True, metavar="OUT", help="moon.exr (XYZV) or moon.png (graded).")
+@click.option("--force", is_flag=True)
+def moon(lat, lon, elevation, time_iso, size, fov, no_earthshine, output, force):
+    """Render the Moon's disk as seen from a place at a time: phase, face, tilt (zenith up), earthshine."""
+    from render_stub import astro
+    from render_stub import moon as moon_mod
+
+    from . import io
+    from .pipeline import grade_file
+
+    _check_observer(lat, lon)
+    if not 16 <= size <= 8192:
+        raise NightpipeUsageError(f"--size {size} must be between 16 and 8192 px")
+    kind = io.output_kind(output)
+    g = astro.moon_geometry(time_iso, lat, lon, elevation)
+    if fov is None:
+        fov = 2.0 * float(moon_mod.moon_angular_radius_deg(g.distance_km)) * 1.02
+    # Image up is the observer's zenith: lunar north sits at its position angle minus the
+    # parallactic angle (the position angle of the zenith), counter-clockwise from up.
+    axis_angle = float(g.axis_pa_deg) - float(g.parallactic_angle_deg)
+    xyzv = moon_mod.moon_disk_xyzv(
+        int(size), phase_angle_deg=float(g.phase_angle_deg), distance_km=float(g.distance_km),
+        sun_distance_km=float(g.sun_distance_km), sub_observer_lon_deg=float(g.sub_observer_lon_deg),
+        sub_observer_lat_deg=float(g.sub_observer_lat_deg), sub_solar_lon_deg=float(g.sub_solar_lon_deg),
+        sub_solar_lat_deg=float(g.sub_solar_lat_deg), axis_angle_deg=axis_angle, fov_deg=fov,
+        earthshine=not no_earthshine)
+    attrs = {
+        "nightpipe:units": "cd/m^2", "nightpipe:fov": float(fov), "nightpipe:latitude": float(lat),
+        "nightpipe:longitude": float(lon), "nightpipe:elevation": float(elevation),
+        "nightpipe:utc": str(astro.parse_time(time_iso).iso),
+        "nightpipe:moon_phase_angle": float(g.phase_angle_deg),
+        "nightpipe:moon_altitude": float(g.altitude_deg),
+        "nightpipe:scene": "Moon disk (render_stub.moon, Hapke-Lommel-Seeliger)",
+        "nightpipe:version": __version__,
+    }
+    if kind == "exr":
+        io.write_xyzv_exr(output, xyzv, attributes=attrs, force=force)
+    else:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            src = Path(tmp) / "moon.exr"
+            io.write_xyzv_exr(src, xyzv, attributes=attrs)
+            grade_file(src, output, force=force)
+    click.echo(f"{output}: Moon at altitude {float(g.altitude_deg):.2f}°, phase angle "
+               f"{float(g.phase_angle_deg):.1f}°, {100 * float(g.illuminated_fraction):.1f} % lit")
+
+
 # ------------------------------------------------------------------------------------ entry
 
 

@@ -1,0 +1,206 @@
+"""Validation and timing of the glare / stellation stage (Jensen et al. 2001 §3.3).
+
+Prints, for a synthetic 3840×2160 star field (sky 2e-4 cd/m², 3000 stars, one bright planet):
+
+- energy: relative change of each channel's image sum (multiscale and direct methods), and of a
+  single 1-pixel star's total;
+- decomposition error: max and RMS |multiscale − direct full-resolution FFT| as a fraction of the
+  direct result's peak, with and without the exact near kernel around bright points;
+- angular variation: coefficient of variation of the Y kernel on rings at 0.5°, 1°, 2°, with
+  flare lines (stellation = 1) and with Spencer's radial PSF only (stellation = 0);
+- 4K timing: first call in the process, with a cold kernel cache, warm, the direct method, and the
+  peer `oiiotool in.exr -o out.exr` on a 4K XYZV half EXR measured in the same run.
+
+Usage: python bench/glare_validation.py [--png PATH] [--fov DEG] [--repeat N] [--no-peer]
+
+``--png PATH`` also writes the scotopic glare kernel of one star (log scale over 6 decades,
+XYZ → linear sRGB, per-channel) for the README.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BIN = Path(sys.executable).parent
+
+#: XYZ → linear sRGB (IEC 61966-2-1), for the PNG only.
+XYZ_TO_SRGB = np.array(
+    [[3.2406, -1.5372, -0.4986], [-0.9689, 1.8758, 0.0415], [0.0557, -0.2040, 1.0570]]
+)
+
+
+def star_field(h=2160, w=3840, n=3000, seed=3):
+    rng = np.random.default_rng(seed)
+    img = np.full((h, w, 4), 2e-4, np.float32)  # ≈ 22 mag/arcsec² sky (PHYSICS.md §1)
+    ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
+    peak = 10 ** rng.uniform(-3, 0, n)  # Y of the star's pixel, cd/m²
+    colour = np.array([0.9, 1.0, 1.1, 2.0])  # X, Y, Z, V per unit Y (a bluish star)
+    img[ys, xs] += (peak[:, None] * colour).astype(np.float32)
+    img[h // 2, w // 2] = (5.0, 5.0, 6.0, 10.0)  # a bright planet
+    return img
+
+
+def timed(fn, n=1):
+    best = float("inf")
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def ring_cv(kernel2d, radius_px):
+    c = kernel2d.shape[0] // 2
+    a = np.linspace(0.0, 2 * np.pi, 2048, endpoint=False)
+    ys = np.round(c + radius_px * np.sin(a)).astype(int)
+    xs = np.round(c + radius_px * np.cos(a)).astype(int)
+    v = kernel2d[ys, xs].astype(np.float64)
+    return float(v.std() / v.mean())
+
+
+def write_kernel_png(path, kernel):
+    import cv2
+
+    rgb = kernel[..., :3].astype(np.float64) @ XYZ_TO_SRGB.T
+    top = np.log10(kernel[..., 1].max())
+    log = np.log10(np.maximum(rgb, 1e-30))
+    img = np.clip((log - (top - 6.0)) / 6.0, 0.0, 1.0)
+    if not cv2.imwrite(str(path), np.round(img[..., ::-1] * 255).astype(np.uint8)):
+        raise SystemExit(f"glare_validation: could not write {path}")
+
+
+def oiiotool_peer(img, repeat):
+    import OpenImageIO as oiio
+
+    work = Path(tempfile.mkdtemp(prefix="nightpipe-glare-"))
+    src = work / "in.exr"
+    spec = oiio.ImageSpec(img.shape[1], img.shape[0], 4, "half")
+    spec.channelnames = ("X", "Y", "Z", "V")
+    spec.attribute("compression", "piz")
+    out = oiio.ImageOutput.create(str(src))
+    out.open(str(src), spec)
+    out.write_image(img.astype(np.float16))
+    out.close()
+    cmd = [str(BIN / "oiiotool"), str(src), "-o", str(work / "out.exr")]
+    subprocess.run(cmd, check=True)  # warm the file cache
+    t, _ = timed(lambda: subprocess.run(cmd, check=True), repeat)
+    for p in work.iterdir():
+        p.unlink()
+    work.rmdir()
+    return t
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--png", metavar="PATH", help="write a star's glare kernel as a PNG")
+    ap.add_argument("--fov", type=float, default=60.0, help="horizontal field of view (deg)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-peer", action="store_true", help="skip the oiiotool measurement")
+    args = ap.parse_args()
+
+    from nightpipe.stages import glare as g
+    from nightpipe.stages._common import pixels_per_degree
+
+    img = star_field()
+    h, w = img.shape[:2]
+    fov = args.fov
+    ppd = pixels_per_degree(w, fov)
+    params = dict(fov_deg=fov, psf="scotopic")
+    print(f"4K star field {w}×{h}, fov {fov}°, {ppd:.2f} px/deg, psf scotopic, stellation 1")
+
+    # Warm the libraries (thread pools, FFT plans of other sizes) on a small frame.
+    g.glare(star_field(216, 384, 30), fov_deg=fov, psf="scotopic")
+
+    # --- timing ---------------------------------------------------------------------------
+    t_first, fast = timed(lambda: g.glare(img, **params))
+
+    def cold():
+        for cache in (g._kernel_bases, g._kernel_cached, g._split_cached, g._spectra_cached):
+            cache.cache_clear()
+        return g.glare(img, **params)
+
+    t_cold, _ = timed(cold, args.repeat)
+    t_warm, fast = timed(lambda: g.glare(img, **params), args.repeat + 2)
+    t_auto, _ = timed(lambda: g.glare(img, fov_deg=fov), args.repeat)
+    t_direct, direct = timed(lambda: g.glare(img, method="direct", **params))
+    t_peer = None if args.no_peer else oiiotool_peer(img, args.repeat)
+
+    # --- energy ---------------------------------------------------------------------------
+    s_in = img.sum(axis=(0, 1), dtype=np.float64)
+    e_fast = np.abs(fast.sum(axis=(0, 1), dtype=np.float64) / s_in - 1).max()
+    e_direct = np.abs(direct.sum(axis=(0, 1), dtype=np.float64) / s_in - 1).max()
+    star = np.zeros((1080, 1920, 4), np.float32)
+    star[540, 960] = (1.0, 1.0, 1.0, 1.0)
+    fov_star = 2 * np.degrees(np.arctan(960 / (ppd * 180 / np.pi)))  # same px/deg
+    one = g.glare(star, fov_deg=fov_star, psf="scotopic", border="zero")
+    e_star = np.abs(one.sum(axis=(0, 1), dtype=np.float64) - 1).max()
+    print("\nenergy (relative change of the image sum, worst channel)")
+    print(f"  star field, multiscale, border=reflect : {e_fast:.2e}")
+    print(f"  star field, direct FFT, border=reflect : {e_direct:.2e}")
+    print(f"  one 1-px star, border=zero (inside)    : {e_star:.2e}   centre keeps "
+          f"{one[540, 960, 1]:.3f} of its light")
+
+    # --- decomposition error --------------------------------------------------------------
+    peak = direct.max(axis=(0, 1)).astype(np.float64)
+    err = np.abs(fast.astype(np.float64) - direct)
+    max_err = (err.max(axis=(0, 1)) / peak).max()
+    rms_err = (np.sqrt((err**2).mean(axis=(0, 1))) / peak).max()
+    saved = g._MAX_BRIGHT
+    try:
+        g._MAX_BRIGHT = 0
+        plain = g.glare(img, **params)
+    finally:
+        g._MAX_BRIGHT = saved
+    max_plain = (np.abs(plain.astype(np.float64) - direct).max(axis=(0, 1)) / peak).max()
+    del plain, err
+    print("\ndecomposition error vs direct full-resolution FFT (fraction of the peak, worst channel)")
+    print(f"  multiscale (default)                   : max {max_err:.2e}, RMS {rms_err:.2e}")
+    print(f"  without the exact near kernel at stars : max {max_plain:.2e}")
+
+    # --- angular variation ----------------------------------------------------------------
+    k1 = g.glare_kernel(ppd, psf="scotopic", stellation=1.0)
+    k0 = g.glare_kernel(ppd, psf="scotopic", stellation=0.0)
+    print("\nangular variation: coefficient of variation of the Y kernel on a ring")
+    cvs = {}
+    for r_deg in (0.5, 1.0, 2.0):
+        c1, c0 = ring_cv(k1[..., 1], r_deg * ppd), ring_cv(k0[..., 1], r_deg * ppd)
+        cvs[r_deg] = (c1, c0)
+        print(f"  {r_deg:3.1f}°: stellation 1 → {c1:.3f}   stellation 0 → {c0:.4f}   ({c1 / c0:.0f}×)")
+
+    # --- timing report --------------------------------------------------------------------
+    print(f"\n4K timing (glare stage, {w}×{h}×4 float32, {os.cpu_count()} CPUs)")
+    print(f"  first call in process   : {t_first:.3f} s")
+    print(f"  cold kernel, best of {args.repeat}  : {t_cold:.3f} s")
+    print(f"  warm, best of {args.repeat + 2}         : {t_warm:.3f} s")
+    print(f"  psf='auto', best of {args.repeat}   : {t_auto:.3f} s")
+    print(f"  direct FFT reference    : {t_direct:.3f} s")
+    if t_peer is not None:
+        print(f"  peer oiiotool in -o out : {t_peer:.3f} s  (4K XYZV half piz, best of {args.repeat})")
+        print(f"  ratio glare (cold kernel) / oiiotool: {t_cold / t_peer:.2f}; "
+              f"warm: {t_warm / t_peer:.2f}  (budget ≈ 0.4 s ≈ 0.36× oiiotool)")
+    print(json.dumps({
+        "energy_rel": float(max(e_fast, e_star)),
+        "decomposition_max_over_peak": float(max_err),
+        "decomposition_rms_over_peak": float(rms_err),
+        "decomposition_max_no_near_fix": float(max_plain),
+        "ring_cv_1deg": [round(v, 4) for v in cvs[1.0]],
+        "t_first_s": round(t_first, 3), "t_cold_s": round(t_cold, 3), "t_warm_s": round(t_warm, 3),
+        "t_direct_s": round(t_direct, 3),
+        "t_oiiotool_s": None if t_peer is None else round(t_peer, 3),
+    }))
+    if args.png:
+        write_kernel_png(args.png, k1)
+        print(f"wrote {args.png} ({k1.shape[1]}×{k1.shape[0]}, {2 * k1.shape[0] // 2 / ppd:.1f}° across)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,308 @@
+"""Tests of the glare / stellation stage (Jensen et al. 2001 §3.3, Spencer et al. 1995 PSF)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nightpipe.stages._common import pixels_per_degree
+from nightpipe.stages.glare import (
+    SPENCER1995_WEIGHTS,
+    adaptation_luminance,
+    glare,
+    glare_kernel,
+    glare_Spencer1995,
+    psf_Spencer1995,
+    spencer_weights,
+)
+
+
+def _fov_for_ppd(width_px: int, ppd: float) -> float:
+    """Horizontal field of view giving ``ppd`` pixels per degree at the centre of a pinhole image."""
+    focal_px = ppd * 180.0 / math.pi
+    return math.degrees(2.0 * math.atan(width_px / 2.0 / focal_px))
+
+
+def _star_image(h=96, w=128, y=48, x=64, xyzv=(1.0, 2.0, 3.0, 4.0), background=0.0):
+    img = np.full((h, w, 4), background, np.float32)
+    img[y, x, :] += np.asarray(xyzv, np.float32)
+    return img
+
+
+# --- the PSF --------------------------------------------------------------------------------
+
+
+def test_psf_literal_values():
+    # θ = 0, photopic: 0.384·2.61e6 + 0.478·20.91/0.02³ + 0.138·72.37/0.02²
+    #                = 1 002 240 + 1 249 372.5 + 24 967.65 = 2 276 580.15
+    assert float(psf_Spencer1995(0.0)) == pytest.approx(2276580.15, rel=1e-12)
+    # θ = 1°, photopic: f0 = 2.61e6·e^−2500 ≈ 0; 0.478·20.91/1.02³ + 0.138·72.37/1.02²
+    #                 = 0.478·19.703960 + 0.138·69.559785 = 9.418493 + 9.599250 = 19.017743
+    assert float(psf_Spencer1995(1.0)) == pytest.approx(19.017743, rel=1e-6)
+    # θ = 3°, scotopic, 568 nm: the lenticular halo at its peak, f3 = 436.9
+    #   0.478·20.91/3.02³ + 0.207·72.37/3.02² + 0.033·436.9
+    #   = 0.478·0.759160 + 0.207·7.934959 + 14.4177 = 0.362879 + 1.642537 + 14.4177 = 16.423116
+    assert float(psf_Spencer1995(3.0, 568.0, weights="scotopic")) == pytest.approx(16.423116, rel=1e-6)
+    # At 780 nm the halo ring moves to 3·780/568 = 4.12°: at 3° f3 = 318.1·e^−24.76 ≈ 6e-9
+    assert float(psf_Spencer1995(3.0, 780.0, weights="scotopic")) == pytest.approx(2.005416, rel=1e-6)
+    # Explicit weights equal the named ones; broadcasting over θ and λ.
+    out = psf_Spencer1995([0.0, 1.0], weights=(0.384, 0.478, 0.138, 0.0))
+    np.testing.assert_allclose(out, [2276580.15, 19.017743], rtol=1e-6)
+    assert psf_Spencer1995(np.zeros((2, 3)), np.full((2, 3), 500.0)).shape == (2, 3)
+
+
+def test_psf_rejects_bad_input():
+    with pytest.raises(ValueError, match="theta_deg"):
+        psf_Spencer1995(-1.0)
+    with pytest.raises(ValueError, match="wavelength_nm"):
+        psf_Spencer1995(1.0, 0.0)
+    with pytest.raises(ValueError, match="unknown psf"):
+        psf_Spencer1995(1.0, weights="twilight")
+    with pytest.raises(ValueError, match="auto"):
+        psf_Spencer1995(1.0, weights="auto")
+
+
+def test_spencer_weights_auto_selection():
+    # Below 0.01 cd/m² (s = 0): scotopic; above 3.98 cd/m² (s = 1): photopic.
+    assert spencer_weights("auto", L_wa_cd_m2=1e-3) == pytest.approx(SPENCER1995_WEIGHTS["scotopic"])
+    assert spencer_weights("auto", L_wa_cd_m2=100.0) == pytest.approx(SPENCER1995_WEIGHTS["photopic"])
+    # 0.1 cd/m²: u = 1/2.6, s = 3u² − 2u³ = 0.329995, t = s/0.5 = 0.659990 of the way from
+    # scotopic to mesopic: w0 = 0.282 + 0.086 t, w2 = 0.207 − 0.069 t, w3 = 0.033 − 0.017 t.
+    assert spencer_weights("auto", L_wa_cd_m2=0.1) == pytest.approx(
+        (0.338759, 0.478, 0.161461, 0.021780), abs=2e-6
+    )
+    with pytest.raises(ValueError, match="L_wa_cd_m2"):
+        spencer_weights("auto")
+
+
+def test_adaptation_luminance_log_average():
+    img = np.zeros((4, 4, 4), np.float32)
+    img[:2, :, 1] = 0.01
+    img[2:, :, 1] = 1.0
+    # exp(mean(ln 0.01, ln 1)) = 0.1 (δ = 1e-6 shifts it by < 1e-4 relative)
+    assert adaptation_luminance(img) == pytest.approx(0.1, rel=1e-4)
+    assert adaptation_luminance(np.zeros((3, 3, 4))) == pytest.approx(0.0, abs=1e-12)
+    assert adaptation_luminance(np.full((3, 3, 4), 0.25)) == pytest.approx(0.25, rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("level", "named"), [(1e-3, "scotopic"), (100.0, "photopic")]
+)
+def test_auto_psf_on_images(level, named):
+    img = _star_image(background=level, xyzv=(50 * level,) * 4)
+    fov = _fov_for_ppd(128, 8.0)
+    auto = glare_Spencer1995(img, fov_deg=fov)
+    np.testing.assert_array_equal(auto, glare_Spencer1995(img, fov_deg=fov, psf=named))
+    other = "photopic" if named == "scotopic" else "scotopic"
+    assert not np.allclose(auto, glare_Spencer1995(img, fov_deg=fov, psf=other), rtol=1e-3)
+
+
+def test_auto_psf_mesopic_blend_and_override():
+    img = _star_image(background=0.1, xyzv=(5.0,) * 4)
+    fov = _fov_for_ppd(128, 8.0)
+    L = adaptation_luminance(img)
+    assert 0.1 < L < 0.101
+    auto = glare(img, fov_deg=fov)
+    np.testing.assert_array_equal(auto, glare(img, fov_deg=fov, psf=spencer_weights("auto", L)))
+    # An explicit adaptation luminance overrides the image's.
+    np.testing.assert_array_equal(
+        glare(img, fov_deg=fov, L_wa_cd_m2=1e-3), glare(img, fov_deg=fov, psf="scotopic")
+    )
+
+
+# --- the kernel -----------------------------------------------------------------------------
+
+
+def test_kernel_normalised_and_deterministic():
+    k = glare_kernel(12.0, psf="scotopic")
+    assert k.shape == (121, 121, 4) and k.dtype == np.float32  # r = ⌊5° · 12⌋ = 60
+    np.testing.assert_allclose(k.sum(axis=(0, 1), dtype=np.float64), 1.0, atol=1e-6)
+    assert k.min() >= 0.0
+    assert not k.flags.writeable
+    np.testing.assert_array_equal(k, glare_kernel(12.0, psf="scotopic", seed=0))
+    assert not np.allclose(k, glare_kernel(12.0, psf="scotopic", seed=1))
+    # Outside the truncation disc the kernel is zero.
+    assert k[0, 0].max() == 0.0 and k[60, 0].max() > 0.0
+
+
+def test_kernel_integrates_psf_over_pixels():
+    # At 10 px/deg a pixel is 0.1° wide: f0 (0.02°) and the core of f1 are sub-pixel. The kernel
+    # must equal the PSF integrated over each pixel (reference: 41×41 midpoint samples per pixel),
+    # normalised over the pixels whose centres lie within the 1° truncation radius.
+    ppd, sub, r = 10.0, 41, 10
+    k = glare_kernel(ppd, psf="photopic", stellation=0.0, kernel_radius_deg=1.0)[:, :, 1]
+    offs = ((np.arange(sub) + 0.5) / sub - 0.5)
+    pos = ((np.arange(2 * r + 1) - r)[:, None] + offs[None, :]).ravel() / ppd
+    theta = np.hypot(pos[:, None], pos[None, :])
+    ref = psf_Spencer1995(theta).reshape(2 * r + 1, sub, 2 * r + 1, sub).mean(axis=(1, 3))
+    d = np.arange(2 * r + 1) - r
+    ref *= np.hypot(d[:, None], d[None, :]) <= r
+    ref /= ref.sum()
+    np.testing.assert_allclose(k, ref, rtol=2e-3, atol=1e-7)
+    assert k[r, r] > 0.5  # most of a star's light stays in its pixel at this scale
+
+
+def test_kernel_rings_vary_with_angle():
+    # Flare lines: along a ring the stellated kernel varies far more than Spencer's radial PSF.
+    ppd = 20.0
+    k1 = glare_kernel(ppd, psf="scotopic", stellation=1.0)[:, :, 1]
+    k0 = glare_kernel(ppd, psf="scotopic", stellation=0.0)[:, :, 1]
+    c = k1.shape[0] // 2
+    for radius_deg in (1.0, 2.0, 3.0):  # ≥ 20 px: the pixel grid alone makes cv0 ≈ 1-3 %
+        a = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
+        ys = np.round(c + radius_deg * ppd * np.sin(a)).astype(int)
+        xs = np.round(c + radius_deg * ppd * np.cos(a)).astype(int)
+        v1, v0 = k1[ys, xs], k0[ys, xs]
+        cv1, cv0 = v1.std() / v1.mean(), v0.std() / v0.mean()
+        assert cv1 > 0.2 and cv1 > 5 * cv0, (radius_deg, cv1, cv0)
+    # The modulation moves light around rings, not along the radius: equal ring sums (±3 %).
+    dist = np.hypot(*np.meshgrid(np.arange(-c, c + 1), np.arange(-c, c + 1)))
+    for lo in (10, 20, 40, 60):
+        ring = (dist >= lo) & (dist < lo + 5)
+        assert k1[ring].sum() == pytest.approx(k0[ring].sum(), rel=0.03)
+
+
+def test_kernel_coloured_halo_scales_with_wavelength():
+    # Scotopic lenticular halo at 3λ/568°: the Z channel (z̄ peaks at 450 nm) has its ring inside
+    # V's (V′ peaks at 507 nm), inside Y's (ȳ peaks at 555 nm).
+    ppd = 10.0
+    k = glare_kernel(ppd, psf="scotopic", stellation=0.0).astype(np.float64)
+    c = k.shape[0] // 2
+    dist = np.hypot(*np.meshgrid(np.arange(-c, c + 1), np.arange(-c, c + 1))) / ppd
+    bins = np.arange(1.5, 4.6, 0.1)
+    idx = np.digitize(dist, bins)
+    peaks = {}
+    for ch, name in ((1, "Y"), (2, "Z"), (3, "V")):
+        prof = np.array([k[..., ch][idx == i].mean() for i in range(1, len(bins))])
+        # remove the smooth f1/f2 background with a linear fit to the ends
+        x = bins[:-1]
+        base = np.interp(x, [x[0], x[-1]], [prof[0], prof[-1]])
+        peaks[name] = x[np.argmax(prof - base)]
+    assert peaks["Z"] < peaks["V"] < peaks["Y"], peaks
+    assert peaks["Z"] == pytest.approx(3 * 450 / 568, abs=0.25)
+    assert peaks["Y"] == pytest.approx(3 * 560 / 568, abs=0.25)
+
+
+# --- the stage ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["multiscale", "direct"])
+@pytest.mark.parametrize("border", ["reflect", "zero"])
+def test_energy_conserved_for_a_star(method, border):
+    img = _star_image()
+    fov = _fov_for_ppd(128, 6.0)  # kernel radius 30 px: inside the 96×128 frame
+    out = glare_Spencer1995(img, fov_deg=fov, psf="scotopic", method=method, border=border)
+    np.testing.assert_allclose(out.sum(axis=(0, 1), dtype=np.float64), [1, 2, 3, 4], rtol=1e-4)
+    # Dimmer at the centre, light in the halo, nothing negative.
+    assert (out[48, 64] < img[48, 64]).all() and out[48, 64 + 10, 1] > 0
+    assert out.min() > -1e-6
+
+
+def test_star_spreads_as_the_kernel():
+    img = _star_image(xyzv=(1.0, 1.0, 1.0, 1.0))
+    fov = _fov_for_ppd(128, 6.0)
+    k = glare_kernel(pixels_per_degree(128, fov), psf="mesopic")
+    r = k.shape[0] // 2
+    for method, tol in (("direct", 1e-6), ("multiscale", 1e-3 * k.max())):
+        out = glare_Spencer1995(img, fov_deg=fov, psf="mesopic", method=method)
+        np.testing.assert_allclose(out[48 - r: 48 + r + 1, 64 - r: 64 + r + 1], k, atol=tol)
+
+
+def test_star_field_energy_and_multiscale_error():
+    rng = np.random.default_rng(7)
+    img = np.full((120, 200, 4), 1e-3, np.float32)
+    ys, xs = rng.integers(0, 120, 80), rng.integers(0, 200, 80)
+    img[ys, xs] += (10 ** rng.uniform(-3, 0, 80))[:, None] * np.array([0.9, 1.0, 1.1, 2.0])
+    fov = _fov_for_ppd(200, 15.0)
+    fast = glare(img, fov_deg=fov, psf="scotopic")
+    ref = glare(img, fov_deg=fov, psf="scotopic", method="direct")
+    # border="reflect" folds the light that leaves the frame back in: the sum is kept.
+    np.testing.assert_allclose(
+        fast.sum(axis=(0, 1), dtype=np.float64), img.sum(axis=(0, 1), dtype=np.float64), rtol=1e-4
+    )
+    assert np.abs(fast - ref).max() < 1e-3 * ref.max()
+
+
+@pytest.mark.parametrize("border", ["reflect", "zero"])
+@pytest.mark.parametrize("method", ["multiscale", "direct"])
+def test_no_wrap_around(border, method):
+    # A star 2 px from the left border; kernel radius 12 px. A cyclic convolution would put its
+    # halo (≈ 1e-3 of it at 3 px) on the right border. (The multiscale path's 2×2 blocks and
+    # bilinear upsampling reach a few pixels beyond the kernel radius.)
+    img = _star_image(h=64, w=128, y=32, x=2, xyzv=(1.0,) * 4)
+    fov = _fov_for_ppd(128, 2.4)
+    out = glare_Spencer1995(img, fov_deg=fov, psf="scotopic", border=border, method=method)
+    assert out[:, 2 + 12 + 4:].max() < 1e-6 < out[32, 2 + 3, 1]
+    assert np.abs(out[:, -8:]).max() < 1e-6
+
+
+def test_identity_at_strength_zero_and_linear_blend():
+    img = _star_image(background=0.01)
+    before = img.copy()
+    fov = _fov_for_ppd(128, 6.0)
+    same = glare(img, fov_deg=fov, strength=0.0)
+    np.testing.assert_array_equal(same, img)
+    assert same is not img and not np.shares_memory(same, img)
+    full = glare(img, fov_deg=fov, psf="scotopic")
+    half = glare(img, fov_deg=fov, psf="scotopic", strength=0.5)
+    np.testing.assert_allclose(half, 0.5 * img + 0.5 * full, atol=1e-6)
+    np.testing.assert_array_equal(img, before)  # never mutated
+
+
+def test_finite_on_zeros_and_dtype():
+    out = glare(np.zeros((40, 60, 4)), fov_deg=40.0)
+    assert out.dtype == np.float32 and out.shape == (40, 60, 4)
+    assert np.isfinite(out).all() and np.abs(out).max() == 0.0
+
+
+def test_odd_sizes_and_uniform_field():
+    # Sizes not multiples of the block size; a uniform field stays uniform with border="reflect".
+    img = np.full((37, 53, 4), 0.5, np.float32)
+    out = glare(img, fov_deg=30.0, psf="scotopic")
+    np.testing.assert_allclose(out, 0.5, rtol=1e-5)
+
+
+def test_rejects_bad_input():
+    img = np.zeros((8, 8, 4), np.float32)
+    with pytest.raises(ValueError, match=r"\(H, W, 4\)"):
+        glare(np.zeros((8, 8, 3)), fov_deg=40.0)
+    with pytest.raises(ValueError, match="fov_deg"):
+        glare(img, fov_deg=0.0)
+    with pytest.raises(ValueError, match="stellation"):
+        glare(img, fov_deg=40.0, stellation=1.5)
+    with pytest.raises(ValueError, match="strength"):
+        glare(img, fov_deg=40.0, strength=-0.1)
+    with pytest.raises(ValueError, match="unknown psf"):
+        glare(img, fov_deg=40.0, psf="daylight")
+    with pytest.raises(ValueError, match="border"):
+        glare(img, fov_deg=40.0, border="wrap")
+    with pytest.raises(ValueError, match="seed"):
+        glare(img, fov_deg=40.0, seed=-1)
+    bad = img.copy()
+    bad[3, 3, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        glare(bad, fov_deg=40.0)
+    with pytest.raises(TypeError):
+        glare(img)  # fov_deg is required
+
+
+def test_wide_kernel_uses_two_far_levels():
+    # 80 px/deg: the 5° kernel is 400 px wide in radius (> 384): far levels at 2×2 and 4×4 blocks.
+    rng = np.random.default_rng(11)
+    img = np.full((160, 240, 4), 1e-3, np.float32)
+    ys, xs = rng.integers(0, 160, 40), rng.integers(0, 240, 40)
+    img[ys, xs] += (10 ** rng.uniform(-2, 0, 40))[:, None].astype(np.float32)
+    fov = _fov_for_ppd(240, 80.0)
+    # The kernel is wider than the frame: with border="zero" most light leaves it, and the
+    # multiscale path's share of that differs from the direct one by < 1e-3 (star corrections
+    # cut at the frame); with "reflect" the light folds back and the sum is kept.
+    for border, rtol in (("zero", 1e-3), ("reflect", 1e-4)):
+        fast = glare(img, fov_deg=fov, psf="scotopic", border=border)
+        ref = glare(img, fov_deg=fov, psf="scotopic", border=border, method="direct")
+        assert np.abs(fast - ref).max() < 2e-3 * ref.max()
+        np.testing.assert_allclose(fast.sum(axis=(0, 1), dtype=np.float64),
+                                   ref.sum(axis=(0, 1), dtype=np.float64), rtol=rtol)
+    np.testing.assert_allclose(fast.sum(axis=(0, 1), dtype=np.float64),
+                               img.sum(axis=(0, 1), dtype=np.float64), rtol=1e-4)
