@@ -1,0 +1,902 @@
+"""Procedural cloud layer: fBm density, Henyey-Greenstein phase, multiple scattering (paper §2.6).
+
+Jensen et al. (2001) model clouds procedurally, "a turbulence function to control the placement of
+the clouds", render them with the Henyey-Greenstein phase function "with strong forward scattering"
+by distribution ray tracing, and keep the visibility of the background for the alpha image so that
+stars show through thin cloud. This module gives the sky module the same quantities in closed form,
+for whole batches of rays:
+
+- **Density.** One layer between ``base_altitude_m`` and ``base_altitude_m + thickness_m`` over a
+  spherical Earth. Its vertical optical depth τ_v(x, y) over the layer plane is fractional Brownian
+  motion (fBm) of seeded 2-D gradient noise (Perlin 1985, 2002) thresholded by ``coverage``:
+  0 = clear, 1 = overcast of uniform τ_v = ``optical_depth``. Uniform in height inside the layer.
+- **Transmittance** of the direct beam along a ray, T = exp(−∫β ds) = exp(−τ_v/μ) for a plane slab:
+  what the stars and the Moon's disk are multiplied by (grey: clouds are grey in the visible).
+- **Scattered radiance** towards the observer, per ray, in the independent-column approximation
+  (Cahalan et al. 1994: each ray sees a plane-parallel slab of the τ_v where it crosses the layer):
+
+  * single scattering of a directional source (Moon, Sun) computed exactly for the slab with the
+    (one- or two-lobe) Henyey-Greenstein phase function: the forward aureole;
+  * all higher orders from the delta-Eddington two-stream solution (Joseph, Wiscombe & Weinman
+    1976; Meador & Weaver 1980): the flux it transmits / reflects minus the flux the exact single
+    scattering already carries, emitted with the Eddington angular shape (1 + 3μ/2)/2 · F/π;
+  * a uniform sky radiance above and a uniform radiance below (ground, city glow): diffuse
+    (hemispherically integrated) two-stream reflectance and scattered transmittance.
+
+  By construction direct + singly + multiply scattered flux, up and down, equal the incident flux
+  (less the two-stream's absorption when ``single_scattering_albedo`` < 1).
+
+Radiances are in whatever unit the inputs are (W m⁻² sr⁻¹ nm⁻¹ per band for the renderer); the
+source irradiance is the irradiance *arriving at the cloud top* on a surface normal to the beam
+(the sky module applies the atmosphere above and below the cloud).
+
+References
+----------
+- Jensen, H. W., et al. (2001). A physically-based night sky model. SIGGRAPH 2001, §2.6.
+- Henyey, L. G., Greenstein, J. L. (1941). Diffuse radiation in the galaxy. ApJ 93, 70.
+- Joseph, J. H., Wiscombe, W. J., Weinman, J. A. (1976). The delta-Eddington approximation for
+  radiative flux transfer. J. Atmos. Sci. 33, 2452.
+- Meador, W. E., Weaver, W. R. (1980). Two-stream approximations to radiative transfer in planetary
+  atmospheres: a unified description of existing methods and a new improvement. J. Atmos. Sci. 37,
+  630 (Table 1 coefficients; eqs. for a single homogeneous layer).
+- Chandrasekhar, S. (1960). Radiative Transfer. Dover (single-scattering slab solutions).
+- Cahalan, R. F., et al. (1994). Independent pixel and Monte Carlo estimates of stratocumulus albedo.
+  J. Atmos. Sci. 51, 3776.
+- Perlin, K. (1985). An image synthesizer. SIGGRAPH '85; Perlin, K. (2002). Improving noise.
+  SIGGRAPH 2002 (quintic fade).
+- Hansen, J. E., Travis, L. D. (1974). Light scattering in planetary atmospheres. Space Sci. Rev.
+  16, 527 (cloud asymmetry parameter g ≈ 0.85 for water clouds in the visible).
+- Stephens, G. L. (1978). Radiation profiles in extended water clouds. J. Atmos. Sci. 35, 2123
+  (stratocumulus optical depths ~ 5-20); cirrus τ ~ 0.03-3 (Sassen & Cho 1992, J. Appl. Meteor. 31,
+  1275: "subvisual" τ < 0.03, thin τ < 0.3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+from scipy import special
+
+from . import emission
+
+__all__ = [
+    "EARTH_RADIUS_M",
+    "henyey_greenstein",
+    "TwoStreamResult",
+    "delta_eddington",
+    "diffuse_delta_eddington",
+    "single_scatter_slab",
+    "gradient_noise_2d",
+    "fbm_2d",
+    "CloudLayer",
+    "CLOUD_PRESETS",
+    "parse_cloud_spec",
+]
+
+#: Earth radius for the layer's spherical shells, m (the atmosphere model's ground radius;
+#: see :data:`render_stub.emission.EARTH_RADIUS_M`).
+EARTH_RADIUS_M = emission.EARTH_RADIUS_M
+
+_FOUR_PI = 4.0 * np.pi
+
+
+# --------------------------------------------------------------------------------------------
+# Phase function and slab radiative transfer
+
+
+def henyey_greenstein(cos_theta, g) -> np.ndarray:
+    """Henyey & Greenstein (1941) phase function, normalised to (1/4π)∫P dΩ = 1.
+
+    P(Θ) = (1 − g²) / (1 + g² − 2g cos Θ)^(3/2), Θ the scattering angle (0 = forward). Broadcasts.
+
+    Examples
+    --------
+    >>> round(float(henyey_greenstein(1.0, 0.85)), 3)     # (1 + g)/(1 − g)², the forward peak
+    82.222
+    """
+    c = np.asarray(cos_theta, dtype=np.float64)
+    g = np.asarray(g, dtype=np.float64)
+    return (1.0 - g * g) / (1.0 + g * g - 2.0 * g * c) ** 1.5
+
+
+def _phase(cos_theta, g, back_g, back_weight) -> np.ndarray:
+    """One- or two-lobe HG: (1 − w) P(g) + w P(g_back)."""
+    p = henyey_greenstein(cos_theta, g)
+    if back_weight:
+        p = (1.0 - back_weight) * p + back_weight * henyey_greenstein(cos_theta, back_g)
+    return p
+
+
+def _phase_moments(g, back_g, back_weight) -> tuple[float, float]:
+    """First and second Legendre moments (g_eff, f) of the (two-lobe) HG; HG's moments are g^l."""
+    w = back_weight
+    return (1.0 - w) * g + w * back_g, (1.0 - w) * g * g + w * back_g * back_g
+
+
+@dataclasses.dataclass(frozen=True)
+class TwoStreamResult:
+    """Fluxes of a slab lit by a collimated beam, as fractions of the incident flux μ₀ E.
+
+    Attributes
+    ----------
+    reflected : ndarray
+        Diffusely reflected (all scattered light leaving the top).
+    transmitted_scattered : ndarray
+        Scattered light leaving the bottom (everything transmitted but the direct beam; it includes
+        the forward peak that the delta scaling carries with the beam).
+    direct : ndarray
+        The unscattered beam, exp(−τ/μ₀) (true τ, not the delta-scaled one).
+    absorbed : ndarray
+        1 − the three above.
+    """
+
+    reflected: np.ndarray
+    transmitted_scattered: np.ndarray
+    direct: np.ndarray
+    absorbed: np.ndarray
+
+
+def delta_eddington(tau, mu0, omega=1.0, g=0.85, f=None) -> TwoStreamResult:
+    """Delta-Eddington two-stream fluxes of a homogeneous slab over a black surface.
+
+    Joseph, Wiscombe & Weinman (1976): the forward peak fraction f of the phase function is put
+    back in the direct beam, τ' = (1 − ωf)τ, ω' = (1 − f)ω/(1 − ωf), g' = (g − f)/(1 − f); then
+    the Eddington two-stream with Meador & Weaver (1980) Table 1 coefficients γ₁ = (7 − ω'(4 + 3g'))/4,
+    γ₂ = −(1 − ω'(4 − 3g'))/4, γ₃ = (2 − 3g'μ₀)/4, γ₄ = 1 − γ₃ and their closed-form solution for one
+    layer (written with e^(−kτ') so that it does not overflow; the conservative ω' = 1 case in its
+    own closed form R = [γ₁τ' + (γ₃ − γ₁μ₀)(1 − e^(−τ'/μ₀))]/(1 + γ₁τ')).
+
+    Parameters
+    ----------
+    tau : array_like
+        Vertical optical depth of the slab (≥ 0).
+    mu0 : array_like
+        Cosine of the beam's zenith angle (0 < μ₀ ≤ 1).
+    omega : float
+        Single-scattering albedo (0 < ω ≤ 1).
+    g : float
+        Asymmetry parameter (first moment of the phase function).
+    f : float or None
+        Forward-peak fraction (second moment of the phase function); None: g² (exact for HG).
+
+    Returns
+    -------
+    TwoStreamResult
+        For ω = 1, reflected + transmitted_scattered + direct = 1 to rounding.
+
+    Examples
+    --------
+    >>> r = delta_eddington(10.0, 1.0, 1.0, 0.85)
+    >>> round(float(r.reflected), 4), round(float(r.reflected + r.transmitted_scattered + r.direct), 12)
+    (0.4191, 1.0)
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    mu0 = np.asarray(mu0, dtype=np.float64)
+    tau, mu0 = np.broadcast_arrays(tau, mu0)
+    if f is None:
+        f = g * g
+    ws = (1.0 - f) * omega / (1.0 - omega * f)
+    gs = (g - f) / (1.0 - f)
+    ts = (1.0 - omega * f) * tau
+    g1 = (7.0 - ws * (4.0 + 3.0 * gs)) / 4.0
+    g2 = -(1.0 - ws * (4.0 - 3.0 * gs)) / 4.0
+    g3 = (2.0 - 3.0 * gs * mu0) / 4.0
+    g4 = 1.0 - g3
+    direct = np.exp(-tau / mu0)
+    if ws >= 1.0 - 1e-12:
+        R = (g1 * ts + (g3 - g1 * mu0) * -np.expm1(-ts / mu0)) / (1.0 + g1 * ts)
+        T_total = 1.0 - R
+    else:
+        k = np.sqrt(2.0 * (1.0 - ws) * 1.5 * (1.0 - ws * gs))
+        # kμ₀ = 1 is a removable singularity of the closed form: step off it.
+        m = np.where(np.abs(1.0 - k * mu0) < 1e-6, mu0 * (1.0 + 2e-6), mu0)
+        g3 = (2.0 - 3.0 * gs * m) / 4.0
+        g4 = 1.0 - g3
+        a1 = g1 * g4 + g2 * g3
+        a2 = g1 * g3 + g2 * g4
+        x = np.exp(-k * ts)
+        e0 = np.exp(-ts / m)
+        den = (1.0 - k * k * m * m) * ((k + g1) + (k - g1) * x * x)
+        R = ws / den * ((1.0 - k * m) * (a2 + k * g3) - (1.0 + k * m) * (a2 - k * g3) * x * x
+                        - 2.0 * k * (g3 - a2 * m) * e0 * x)
+        T_total = e0 - ws / den * ((1.0 + k * m) * (a1 + k * g4) * e0
+                                   - (1.0 - k * m) * (a1 - k * g4) * e0 * x * x
+                                   - 2.0 * k * (g4 + a1 * m) * x)
+    Ts = T_total - direct
+    return TwoStreamResult(R, Ts, direct, 1.0 - R - Ts - direct)
+
+
+# Gauss-Legendre nodes on μ ∈ (0, 1) for hemispherical integrals.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
+_MU_NODES = 0.5 * (_GL_X + 1.0)
+_MU_WEIGHTS = 0.5 * _GL_W
+
+
+def diffuse_delta_eddington(tau, omega=1.0, g=0.85, f=None) -> TwoStreamResult:
+    """Delta-Eddington fluxes of a slab under uniform (isotropic) illumination, fractions of π L.
+
+    The beam results of :func:`delta_eddington` averaged over the incident hemisphere with weight
+    2μ₀ dμ₀ (16-point Gauss-Legendre); ``direct`` is the exact 2 E₃(τ) (E₃ the exponential integral).
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    r = delta_eddington(tau[..., None], _MU_NODES, omega, g, f)
+    w = 2.0 * _MU_NODES * _MU_WEIGHTS
+    R = r.reflected @ w
+    T_total = (r.transmitted_scattered + r.direct) @ w
+    direct = 2.0 * special.expn(3, tau)
+    Ts = T_total - direct
+    return TwoStreamResult(R, Ts, direct, 1.0 - R - Ts - direct)
+
+
+def _phi1(x):
+    """(1 − e^(−x))/x, 1 at x = 0, for x ≥ 0."""
+    x = np.asarray(x, dtype=np.float64)
+    small = x < 1e-8
+    xs = np.where(small, 1.0, x)
+    return np.where(small, 1.0 - 0.5 * x, -np.expm1(-xs) / xs)
+
+
+def single_scatter_slab(tau, mu_view, mu0, cos_scatter, *, transmitted, omega=1.0, g=0.85,
+                        back_g=-0.3, back_weight=0.0) -> np.ndarray:
+    """Exact single-scattered radiance of a homogeneous slab per unit incident irradiance, sr⁻¹.
+
+    Chandrasekhar (1960): with a = τ/μ, b = τ/μ₀ and P the phase function (:func:`henyey_greenstein`,
+    optionally two-lobe),
+
+    - transmitted (observer on the far side from the beam): L/E = ω P/(4π) · μ₀/(μ − μ₀) ·
+      (e^(−τ/μ) − e^(−τ/μ₀)) = ω P/(4π) · a e^(−min(a, b)) (1 − e^(−|a−b|))/|a−b|;
+    - reflected (observer on the beam's side): L/E = ω P/(4π) · μ₀/(μ₀ + μ) · (1 − e^(−τ(1/μ + 1/μ₀)))
+      = ω P/(4π) · a (1 − e^(−(a+b)))/(a + b).
+
+    Parameters
+    ----------
+    tau : array_like
+        Vertical optical depth. mu_view, mu0: cosines (> 0) of the emergent direction and of the
+        beam with the slab normal, each on its own side. cos_scatter: cosine of the scattering angle
+        (= view direction · direction to the source). All broadcast.
+    transmitted : bool
+    omega, g, back_g, back_weight : float
+        Single-scattering albedo and (two-lobe) HG parameters.
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    a = tau / np.asarray(mu_view, dtype=np.float64)
+    b = tau / np.asarray(mu0, dtype=np.float64)
+    if transmitted:
+        geo = a * np.exp(-np.minimum(a, b)) * _phi1(np.abs(a - b))
+    else:
+        geo = a * _phi1(a + b)
+    return omega * _phase(cos_scatter, g, back_g, back_weight) / _FOUR_PI * geo
+
+
+def _single_scatter_fluxes(tau_grid, mu0, omega, g, back_g, back_weight):
+    """Hemispherical fluxes of :func:`single_scatter_slab` (fractions of μ₀E) on a τ grid.
+
+    Gauss-Legendre in μ (48 nodes) × the periodic trapezoid rule in azimuth (128 nodes).
+    """
+    x, w = np.polynomial.legendre.leggauss(48)
+    mu = 0.5 * (x + 1.0)
+    wmu = 0.5 * w
+    phi = np.linspace(0.0, 2.0 * np.pi, 128, endpoint=False)
+    s0 = np.sqrt(max(0.0, 1.0 - mu0 * mu0))
+    s = np.sqrt(1.0 - mu * mu)
+    cos_az = np.cos(phi)
+    out = []
+    for sign, transmitted in ((+1.0, True), (-1.0, False)):
+        # view direction v and source direction: cosΘ = s0 s cos φ + μ0 μ (transmitted; v on the far
+        # side, looking at the slab), s0 s cos φ − μ0 μ for reflection.
+        cth = s0 * s[:, None] * cos_az[None, :] + sign * mu0 * mu[:, None]
+        P = _phase(cth, g, back_g, back_weight).mean(axis=1)          # azimuthal mean, (48,)
+        L = single_scatter_slab(tau_grid[:, None], mu[None, :], mu0, 1.0, transmitted=transmitted,
+                                omega=omega, g=0.0)                   # P = 1 placeholder, (T, 48)
+        flux = 2.0 * np.pi * (L * P[None, :] * mu[None, :]) @ wmu
+        out.append(flux / mu0)
+    return out[0], out[1]
+
+
+#: Optical-depth grid of the per-call tables (0 and 1e-4 … 1e3, log-spaced).
+_TAU_GRID = np.concatenate([[0.0], np.logspace(-4.0, 3.0, 281)])
+
+
+@functools.lru_cache(maxsize=64)
+def _source_tables(mu0: float, omega: float, g: float, back_g: float, back_weight: float):
+    """Multiple-scattering fluxes (transmitted, reflected; fractions of μ₀E) and the total
+    transmittance of a slab lit by a beam at μ₀, on ``_TAU_GRID``."""
+    ge, f = _phase_moments(g, back_g, back_weight)
+    de = delta_eddington(_TAU_GRID, mu0, omega, ge, f)
+    f1t, f1r = _single_scatter_fluxes(_TAU_GRID, mu0, omega, g, back_g, back_weight)
+    dT = de.transmitted_scattered - f1t
+    dR = de.reflected - f1r
+    ms = np.maximum(dT + dR, 0.0)
+    # Multiple-scattering flux left once the exact single scattering is out; where the two-stream's
+    # share of one side falls below the single scattering (thin cloud: the delta-Eddington puts
+    # ~25 % too much of the first order into reflection), the deficit is taken from the other side
+    # so that the total stays the two-stream's.
+    msT = np.clip(dT, 0.0, ms)
+    msR = ms - msT
+    total_T = de.transmitted_scattered + de.direct
+    for a in (msT, msR, total_T):
+        a.setflags(write=False)
+    return msT, msR, total_T
+
+
+def _eddington_shape(mu) -> np.ndarray:
+    """Angular shape of the multiply scattered radiance, L = F · (1 + 3μ/2)/(2π): normalised so that
+    ∫ L μ dΩ over the hemisphere is F (Eddington / diffusion limit)."""
+    return (1.0 + 1.5 * np.asarray(mu, dtype=np.float64)) / (2.0 * np.pi)
+
+
+# --------------------------------------------------------------------------------------------
+# Noise
+
+_M1 = np.uint64(0x9E3779B97F4A7C15)
+_M2 = np.uint64(0xC2B2AE3D27D4EB4F)
+_S1 = np.uint64(0xBF58476D1CE4E5B9)
+_S2 = np.uint64(0x94D049BB133111EB)
+
+#: The 8 gradient directions (unit vectors at 22.5° + k·45°) of the 2-D gradient noise.
+_GRAD = np.stack([np.cos(np.radians(22.5 + 45.0 * np.arange(8))),
+                  np.sin(np.radians(22.5 + 45.0 * np.arange(8)))], axis=1)
+_GRAD_X = np.ascontiguousarray(_GRAD[:, 0])
+_GRAD_Y = np.ascontiguousarray(_GRAD[:, 1])
+
+
+def _mix64(h: np.ndarray) -> np.ndarray:
+    """splitmix64 finaliser (Steele, Lea & Flood 2014), on uint64 arrays (wrapping arithmetic)."""
+    h = h ^ (h >> np.uint64(30))
+    h = h * _S1
+    h = h ^ (h >> np.uint64(27))
+    h = h * _S2
+    return h ^ (h >> np.uint64(31))
+
+
+def _seed_key(seed: int, octave: int) -> np.uint64:
+    return _mix64(np.array([(int(seed) * 1000003 + octave) % (1 << 64)], dtype=np.uint64))[0]
+
+
+def gradient_noise_2d(x, y, seed: int = 0, octave: int = 0) -> np.ndarray:
+    """Seeded 2-D gradient noise (Perlin 1985, with Perlin 2002's quintic fade), in [−1, 1].
+
+    A pseudo-random unit gradient (one of 8 directions, from a splitmix64 hash of the lattice point,
+    the seed and the octave) at each integer lattice point; the value is the fade-weighted blend of
+    the four corner gradients dotted with the offsets, rescaled by √2 (the 2-D maximum is √½).
+    0 on the lattice. Broadcasts over x and y; float64.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    x, y = np.broadcast_arrays(x, y)
+    key = _seed_key(seed, octave)
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = x - x0
+    fy = y - y0
+    ix = x0.astype(np.int64)
+    iy = y0.astype(np.int64)
+    u = fx * fx * fx * (fx * (fx * 6.0 - 15.0) + 10.0)
+    v = fy * fy * fy * (fy * (fy * 6.0 - 15.0) + 10.0)
+    mask = np.uint64(7)
+    hx0 = ix.astype(np.uint64) * _M1
+    hx1 = hx0 + _M1
+    hy0 = iy.astype(np.uint64) * _M2 + key
+    hy1 = hy0 + _M2
+    fx1 = fx - 1.0
+    fy1 = fy - 1.0
+
+    def corner(hx, hy, ox, oy):
+        gidx = (_mix64(hx ^ hy) & mask).astype(np.intp)
+        return _GRAD_X.take(gidx) * ox + _GRAD_Y.take(gidx) * oy
+
+    n00 = corner(hx0, hy0, fx, fy)
+    n10 = corner(hx1, hy0, fx1, fy)
+    n01 = corner(hx0, hy1, fx, fy1)
+    n11 = corner(hx1, hy1, fx1, fy1)
+    nx0 = n00 + u * (n10 - n00)
+    nx1 = n01 + u * (n11 - n01)
+    return np.sqrt(2.0) * (nx0 + v * (nx1 - nx0))
+
+
+def fbm_2d(x, y, seed: int = 0, octaves: int = 6, lacunarity: float = 2.0, gain: float = 0.5) -> np.ndarray:
+    """Fractional Brownian motion: Σ_o gain^o · noise(lacunarity^o · R_o p + t_o) / Σ_o gain^o.
+
+    Each octave is rotated by o × 0.6435 rad (a 3-4-5 triangle angle) and shifted by a seeded offset,
+    so that the lattices of the octaves do not line up. In [−1, 1]; roughly Gaussian, σ ≈ 0.25.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    x, y = np.broadcast_arrays(x, y)
+    offsets = np.random.default_rng([int(seed) % (1 << 63), 7]).uniform(-1e4, 1e4, (octaves, 2))
+    total = np.zeros(x.shape)
+    amp, freq, norm = 1.0, 1.0, 0.0
+    for o in range(octaves):
+        c, s = np.cos(0.6435 * o), np.sin(0.6435 * o)
+        xo = freq * (c * x - s * y) + offsets[o, 0]
+        yo = freq * (s * x + c * y) + offsets[o, 1]
+        total += amp * gradient_noise_2d(xo, yo, seed, o)
+        norm += amp
+        amp *= gain
+        freq *= lacunarity
+    return total / norm
+
+
+# --------------------------------------------------------------------------------------------
+# The layer
+
+
+@dataclasses.dataclass(frozen=True)
+class CloudLayer:
+    """A procedural cloud layer over a spherical Earth.
+
+    Parameters
+    ----------
+    coverage : float
+        0 = clear sky, 1 = overcast of uniform vertical optical depth ``optical_depth``. Between, the
+        share of the layer with τ_v ≥ optical_depth/2, and the mean of τ_v/optical_depth (both exact
+        for the noise's empirical distribution; see :meth:`vertical_optical_depth`).
+    base_altitude_m, thickness_m : float
+        Cloud base above the ground radius and geometric thickness, m (default 2000 and 1000).
+    optical_depth : float
+        Vertical optical depth of fully covered cloud (default 10, a stratocumulus deck: Stephens
+        1978; thin cirrus ≈ 0.3).
+    g : float
+        Henyey-Greenstein asymmetry parameter (default 0.85, water cloud: Hansen & Travis 1974).
+    back_g, back_weight : float
+        Optional second HG lobe: P = (1 − w) HG(g) + w HG(back_g); default w = 0 (one lobe).
+    single_scattering_albedo : float
+        ω; default 1 (water clouds absorb almost nothing in the visible).
+    seed : int
+        Seed of the noise (the layer is a deterministic function of its parameters).
+    feature_size_m : float
+        Lattice spacing of the first fBm octave, m (default 3000).
+    wind_offset_m : tuple of float
+        (east, north) displacement of the pattern, m (animate with wind speed × time).
+    octaves : int
+        fBm octaves (default 6).
+    edge_softness : float
+        Width w of the density ramp at cloud edges, in units of the noise's cumulative distribution
+        (default 0.25; narrowed to min(w, 2c, 2(1 − c)) near c = 0 and 1).
+    path_samples : int
+        Density samples along each ray's path inside the layer (default 4).
+    """
+
+    coverage: float = 0.5
+    base_altitude_m: float = 2000.0
+    thickness_m: float = 1000.0
+    optical_depth: float = 10.0
+    g: float = 0.85
+    back_g: float = -0.3
+    back_weight: float = 0.0
+    single_scattering_albedo: float = 1.0
+    seed: int = 0
+    feature_size_m: float = 3000.0
+    wind_offset_m: tuple = (0.0, 0.0)
+    octaves: int = 6
+    edge_softness: float = 0.25
+    path_samples: int = 4
+
+    def __post_init__(self):
+        checks = [
+            ("coverage", 0.0 <= self.coverage <= 1.0, "in [0, 1]"),
+            ("thickness_m", self.thickness_m > 0.0, "> 0"),
+            ("base_altitude_m", self.base_altitude_m >= 0.0, ">= 0"),
+            ("optical_depth", 0.0 <= self.optical_depth <= 1000.0, "in [0, 1000]"),
+            ("g", -1.0 < self.g < 1.0, "in (-1, 1)"),
+            ("back_g", -1.0 < self.back_g < 1.0, "in (-1, 1)"),
+            ("back_weight", 0.0 <= self.back_weight <= 1.0, "in [0, 1]"),
+            ("single_scattering_albedo", 0.0 < self.single_scattering_albedo <= 1.0, "in (0, 1]"),
+            ("feature_size_m", self.feature_size_m > 0.0, "> 0"),
+            ("octaves", int(self.octaves) == self.octaves and 1 <= self.octaves <= 16, "an integer in [1, 16]"),
+            ("edge_softness", 0.0 < self.edge_softness <= 1.0, "in (0, 1]"),
+            ("path_samples", int(self.path_samples) == self.path_samples and self.path_samples >= 1,
+             "an integer >= 1"),
+        ]
+        for name, ok, what in checks:
+            value = getattr(self, name)
+            if not (ok and np.all(np.isfinite(value))):
+                raise ValueError(f"CloudLayer: {name} must be {what}, got {value!r}")
+        if len(self.wind_offset_m) != 2 or not np.all(np.isfinite(self.wind_offset_m)):
+            raise ValueError(f"CloudLayer: wind_offset_m must be (east_m, north_m), got {self.wind_offset_m!r}")
+
+    @property
+    def top_altitude_m(self) -> float:
+        return self.base_altitude_m + self.thickness_m
+
+    # ---- density ------------------------------------------------------------------------
+
+    @functools.cached_property
+    def _quantiles(self) -> np.ndarray:
+        """Empirical quantiles of the fBm (8192 seeded samples over 64 × 64 features)."""
+        rng = np.random.default_rng([int(self.seed) % (1 << 63), 11])
+        p = rng.uniform(0.0, 64.0, (2, 8192))
+        n = np.sort(fbm_2d(p[0], p[1], self.seed, int(self.octaves)))
+        return n[np.linspace(0, n.size - 1, 1025).astype(int)]
+
+    def vertical_optical_depth(self, x_m, y_m) -> np.ndarray:
+        """τ_v at layer-plane positions (east x, north y, metres from the observer), broadcast.
+
+        τ_v = optical_depth · clip((u − (1 − c))/w + ½, 0, 1), with u the fBm's cumulative
+        probability at (x, y) (through 1025 empirical quantiles of 8192 seeded samples), c the
+        coverage and w = min(edge_softness, 2c, 2(1 − c)): a ramp of width w centred on the
+        (1 − c) quantile, so that P(τ_v ≥ τ/2) = c and the mean of τ_v is c · optical_depth.
+        """
+        x = np.asarray(x_m, dtype=np.float64)
+        y = np.asarray(y_m, dtype=np.float64)
+        x, y = np.broadcast_arrays(x, y)
+        if self.coverage <= 0.0 or self.optical_depth <= 0.0:
+            return np.zeros(x.shape)
+        if self.coverage >= 1.0:
+            return np.full(x.shape, float(self.optical_depth))
+        px = (x - self.wind_offset_m[0]) / self.feature_size_m
+        py = (y - self.wind_offset_m[1]) / self.feature_size_m
+        n = fbm_2d(px, py, self.seed, int(self.octaves))
+        q = self._quantiles
+        u = np.interp(n, q, np.linspace(0.0, 1.0, q.size))
+        c = self.coverage
+        w = min(self.edge_softness, 2.0 * c, 2.0 * (1.0 - c))
+        return self.optical_depth * np.clip((u - (1.0 - c)) / w + 0.5, 0.0, 1.0)
+
+    # ---- geometry -----------------------------------------------------------------------
+
+    def _trace(self, view_dirs_enu, observer_altitude_m):
+        """Trace rays through the layer's shells. Returns (unit directions (N, 3), τ along the path,
+        τ-weighted mean |cos| to the local vertical inside the layer, length-weighted mean τ_v), N the
+        flattened number of rays."""
+        d = emission._unit_dirs(view_dirs_enu).reshape(-1, 3)
+        n = d.shape[0]
+        R = EARTH_RADIUS_M
+        h0 = float(observer_altitude_m)
+        r0 = R + h0
+        mu = d[:, 2]
+        B = r0 * mu
+
+        def roots(h):
+            C = -(h - h0) * (2.0 * R + h + h0)            # r0² − r², without cancellation
+            D = B * B - C
+            ok = D >= 0.0
+            sq = np.sqrt(np.where(ok, D, 0.0))
+            q = -(B + np.where(B >= 0.0, sq, -sq))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r1 = q
+                r2 = np.where(q != 0.0, C / q, 0.0)
+            return ok, np.minimum(r1, r2), np.maximum(r1, r2)
+
+        okt, at, bt = roots(self.top_altitude_m)
+        okb, ab, bb = roots(self.base_altitude_m)
+        okg, ag, _ = roots(0.0)
+        big = np.inf
+        s_ground = np.where(okg & (ag > 0.0) & (h0 > 0.0), ag, big)
+        if h0 <= 0.0:
+            s_ground = np.where(mu < 0.0, 0.0, big)
+        # inside top sphere: [at, bt]; outside base sphere: (-inf, ab] ∪ [bb, inf)
+        lo1 = np.where(okt, np.maximum(at, 0.0), 0.0)
+        hi1 = np.where(okt, np.where(okb, np.minimum(bt, ab), bt), 0.0)
+        lo2 = np.where(okt & okb, np.maximum(np.maximum(at, bb), 0.0), 0.0)
+        hi2 = np.where(okt & okb, bt, 0.0)
+        segs = []
+        for lo, hi in ((lo1, hi1), (lo2, hi2)):
+            hi = np.minimum(hi, s_ground)
+            segs.append((lo, np.maximum(hi - lo, 0.0)))
+        tau_path = np.zeros(n)
+        mu_sum = np.zeros(n)
+        tv_sum = np.zeros(n)
+        length = np.zeros(n)
+        K = int(self.path_samples)
+        frac = (np.arange(K) + 0.5) / K
+        rb = R + self.base_altitude_m
+        for lo, ln in segs:
+            idx = np.flatnonzero(ln > 0.0)
+            if idx.size == 0:
+                continue
+            s = lo[idx, None] + frac[None, :] * ln[idx, None]            # (M, K)
+            px = s * d[idx, 0:1]
+            py = s * d[idx, 1:2]
+            pz = r0 + s * d[idx, 2:3]
+            rho = np.hypot(px, py)
+            arc = rb * np.arctan2(rho, pz)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                scale = np.where(rho > 0.0, arc / rho, 1.0)
+            tv = self.vertical_optical_depth(px * scale, py * scale)     # (M, K)
+            mloc = np.abs(s + r0 * mu[idx, None]) / np.sqrt(rho * rho + pz * pz)
+            step = ln[idx] / K
+            tau_path[idx] += tv.sum(axis=1) * step / self.thickness_m
+            # τ-weighted mean |μ| (the cloud that matters), length-weighted mean τ_v
+            mu_sum[idx] += (tv * mloc).sum(axis=1) * step
+            tv_sum[idx] += tv.sum(axis=1) * step
+            length[idx] += ln[idx]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mu_eff = np.where(tv_sum > 0.0, mu_sum / tv_sum, 1.0)
+            tv_mean = np.where(length > 0.0, tv_sum / length, 0.0)
+        mu_eff = np.clip(mu_eff, 1e-3, 1.0)
+        return d, tau_path, mu_eff, tv_mean
+
+    def optical_depth_along(self, view_dirs_enu, observer_altitude_m=0.0) -> np.ndarray:
+        """Optical depth of the layer along each view ray, (..., 3) → (...).
+
+        ∫β ds over the ray's path inside the layer (spherical shells of radii R + base and R + top;
+        rays stopped by the ground, R = EARTH_RADIUS_M, get none beyond it), with β = τ_v(x, y) /
+        thickness sampled at ``path_samples`` points per crossing; (x, y) are the arc lengths east and
+        north at the cloud-base radius.
+        """
+        shape = np.shape(view_dirs_enu)[:-1]
+        return self._trace(view_dirs_enu, observer_altitude_m)[1].reshape(shape)
+
+    def transmittance(self, view_dirs_enu, observer_altitude_m=0.0) -> np.ndarray:
+        """Direct-beam transmittance exp(−τ) along each view ray, (..., 3) → (...), grey."""
+        return np.exp(-self.optical_depth_along(view_dirs_enu, observer_altitude_m))
+
+    # ---- radiance -----------------------------------------------------------------------
+
+    def _phase_args(self):
+        return dict(g=self.g, back_g=self.back_g, back_weight=self.back_weight)
+
+    @functools.cached_property
+    def _diffuse_tables(self):
+        ge, f = _phase_moments(self.g, self.back_g, self.back_weight)
+        r = diffuse_delta_eddington(_TAU_GRID, self.single_scattering_albedo, ge, f)
+        return r.reflected, np.maximum(r.transmitted_scattered, 0.0), r.transmitted_scattered + r.direct
+
+    def _source_tables(self, mu0: float):
+        return _source_tables(float(mu0), self.single_scattering_albedo, self.g, self.back_g,
+                              self.back_weight)
+
+    def slab_source_radiance(self, tau_v, mu_view, cos_scatter, mu0: float, *, transmitted: bool
+                             ) -> np.ndarray:
+        """Radiance scattered by a plane slab of this cloud towards the observer per unit irradiance
+        of a directional source, sr⁻¹: exact single scattering + the multiple-scattering remainder.
+
+        Parameters
+        ----------
+        tau_v : array_like
+            Vertical optical depth of the slab.
+        mu_view : array_like
+            Cosine (> 0) of the emergent direction with the slab normal.
+        cos_scatter : array_like
+            Cosine of the angle between the view direction and the direction to the source.
+        mu0 : float
+            Cosine of the source's zenith angle (> 0).
+        transmitted : bool
+            True: observer below the slab (source above); False: observer above it.
+
+        Notes
+        -----
+        L/E = :func:`single_scatter_slab` + μ₀ F_ms(τ) (1 + 3μ/2)/(2π), with F_ms the delta-Eddington
+        scattered flux of that side less the single-scattered flux (fractions of μ₀E, tabulated per
+        μ₀ on 282 optical depths and interpolated). Integrated over both hemispheres, with the direct
+        beam e^(−τ/μ₀), this returns the incident flux (to the two-stream's absorption).
+        """
+        msT, msR, _ = self._source_tables(float(mu0))
+        ms = msT if transmitted else msR
+        tau_v = np.asarray(tau_v, dtype=np.float64)
+        mu_view = np.asarray(mu_view, dtype=np.float64)
+        return (single_scatter_slab(tau_v, mu_view, mu0, cos_scatter, transmitted=transmitted,
+                                    omega=self.single_scattering_albedo, **self._phase_args())
+                + mu0 * np.interp(tau_v, _TAU_GRID, ms) * _eddington_shape(mu_view))
+
+    def diffuse_reflectance(self, view_dirs_enu, observer_altitude_m=0.0) -> np.ndarray:
+        """Spherical (white-sky) albedo of the cloud column each ray sees, (..., 3) → (...).
+
+        The delta-Eddington reflectance under uniform illumination of the slab of vertical optical
+        depth τ·μ crossed by the ray: light from below (ground, city glow) of uniform radiance L comes
+        back down as L · albedo (Eddington shape; see :meth:`scattered_radiance`). 0 where no cloud.
+        """
+        shape = np.shape(view_dirs_enu)[:-1]
+        _, tau_path, mu_eff, _ = self._trace(view_dirs_enu, observer_altitude_m)
+        Rd = self._diffuse_tables[0]
+        return np.interp(tau_path * mu_eff, _TAU_GRID, Rd).reshape(shape)
+
+    def scattered_radiance(self, view_dirs_enu, observer_altitude_m=0.0, source_dir_enu=None,
+                           source_irradiance=None, sky_radiance_above=None, radiance_below=None
+                           ) -> np.ndarray:
+        """Radiance scattered by the layer towards the observer, (..., 3) → (..., n_bands).
+
+        Parameters
+        ----------
+        view_dirs_enu : array_like, (..., 3)
+            View directions (east, north, up) from the observer.
+        observer_altitude_m : float
+            Observer altitude above the ground radius, m (below, inside or above the layer).
+        source_dir_enu : array_like, (3,), optional
+            Direction to a directional source (Moon, Sun).
+        source_irradiance : array_like, (n_bands,), optional
+            Its irradiance at the cloud top on a surface normal to the beam (e.g. W m⁻² nm⁻¹).
+        sky_radiance_above : array_like, (n_bands,), optional
+            Uniform radiance falling on the cloud top from the sky above it.
+        radiance_below : array_like, (n_bands,), optional
+            Uniform radiance falling on the cloud base from below (lit ground, city glow).
+
+        Returns
+        -------
+        ndarray, (..., n_bands)
+            In the unit of the inputs' radiance (irradiance / sr). Add T · L_background
+            (:meth:`transmittance`) for what the observer sees through the cloud.
+
+        Notes
+        -----
+        Per ray the independent-column slab is τ_s = τ·μ_eff, with τ the path optical depth and
+        μ_eff the τ-weighted mean |cos| between the ray and the local vertical inside the layer (so
+        e^(−τ_s/μ_eff) is exactly :meth:`transmittance`). A ray going up meets the cloud from below
+        (transmission of the source and the sky, reflection of the light from below); a ray going
+        down from above, the reverse. The source counts only above the horizon (μ₀ > 0).
+
+        - Source, single scattering: :func:`single_scatter_slab` (exact; the aureole).
+        - Source, higher orders: the delta-Eddington flux minus the single-scattered flux, emitted
+          with the Eddington shape L = F (1 + 3μ/2)/(2π).
+        - Sky above / light from below: :func:`diffuse_delta_eddington` scattered transmittance and
+          reflectance, same shape.
+        # NOTE: an observer *inside* the layer sees the part of the column along the ray; light from
+        # the far side reaches that part through the rest of the column, attenuated by its total
+        # delta-Eddington transmittance. A cruder picture than the paper's path tracing, fine for
+        # looking out of a cloud. The cloud's own shadowing of the source by neighbouring columns
+        # (3-D effects) is not modelled.
+        """
+        return self.evaluate(view_dirs_enu, observer_altitude_m, source_dir_enu, source_irradiance,
+                             sky_radiance_above, radiance_below)[1]
+
+    def evaluate(self, view_dirs_enu, observer_altitude_m=0.0, source_dir_enu=None,
+                 source_irradiance=None, sky_radiance_above=None, radiance_below=None):
+        """:meth:`transmittance` and :meth:`scattered_radiance` from one trace of the rays.
+
+        Returns
+        -------
+        transmittance : ndarray, (...)
+        radiance : ndarray, (..., n_bands)
+        """
+        shape = np.shape(view_dirs_enu)[:-1]
+        d, tau_path, mu_eff, tv_mean = self._trace(view_dirs_enu, observer_altitude_m)
+        T = np.exp(-tau_path).reshape(shape)
+        L = self._scatter(d, tau_path, mu_eff, tv_mean, float(observer_altitude_m), source_dir_enu,
+                          source_irradiance, sky_radiance_above, radiance_below)
+        return T, L.reshape(shape + (L.shape[-1],))
+
+    def _scatter(self, d, tau_path, mu_eff, tv_mean, h0, source_dir_enu, source_irradiance,
+                 sky_radiance_above, radiance_below) -> np.ndarray:
+        inputs = [x for x in (source_irradiance, sky_radiance_above, radiance_below) if x is not None]
+        nb = np.asarray(inputs[0]).shape[-1] if inputs else emission.spectra.N_BANDS
+        out = np.zeros((d.shape[0], nb))
+        cloudy = tau_path > 0.0
+        if not np.any(cloudy) or not inputs:
+            return out
+        up = d[:, 2] >= 0.0
+        tau_s = tau_path * mu_eff
+        # Share of the column on the far side of an observer inside the layer (1 outside).
+        inside = self.base_altitude_m < h0 < self.top_altitude_m
+        frac_above = np.clip((self.top_altitude_m - h0) / self.thickness_m, 0.0, 1.0)
+        # Downward rays from inside: the column above the observer lies between the light from
+        # above and the part of the cloud the ray sees.
+        tau_far = np.where(up, 0.0, tv_mean * frac_above) if inside else np.zeros_like(tau_s)
+        Rd, Tds, Tdtot = self._diffuse_tables
+        shape_mu = _eddington_shape(mu_eff)
+
+        if source_irradiance is not None:
+            if source_dir_enu is None:
+                raise ValueError("scattered_radiance: source_irradiance needs source_dir_enu")
+            E = np.asarray(source_irradiance, dtype=np.float64)
+            s = emission._unit_dirs(source_dir_enu).reshape(3)
+            mu0 = float(s[2])
+            if mu0 > 1e-4:
+                totT = self._source_tables(mu0)[2]
+                cos_sc = d @ s
+                k = np.zeros(d.shape[0])
+                t_up = cloudy & up
+                k[t_up] = self.slab_source_radiance(tau_s[t_up], mu_eff[t_up], cos_sc[t_up], mu0,
+                                                    transmitted=True)
+                t_dn = cloudy & ~up
+                k[t_dn] = self.slab_source_radiance(tau_s[t_dn], mu_eff[t_dn], cos_sc[t_dn], mu0,
+                                                    transmitted=False)
+                if inside:
+                    # the beam crosses the column above the observer before reaching what a down ray sees
+                    k[t_dn] *= np.interp(tau_far[t_dn], _TAU_GRID, totT)
+                out += k[:, None] * E
+        if sky_radiance_above is not None:
+            L = np.asarray(sky_radiance_above, dtype=np.float64)
+            att = np.interp(tau_far, _TAU_GRID, Tdtot) if inside else 1.0
+            fac = np.where(up, np.interp(tau_s, _TAU_GRID, Tds), np.interp(tau_s, _TAU_GRID, Rd) * att)
+            out += (np.pi * fac * shape_mu * cloudy)[:, None] * L
+        if radiance_below is not None:
+            L = np.asarray(radiance_below, dtype=np.float64)
+            fac = np.where(up, np.interp(tau_s, _TAU_GRID, Rd), np.interp(tau_s, _TAU_GRID, Tds))
+            out += (np.pi * fac * shape_mu * cloudy)[:, None] * L
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Command-line spec
+
+#: Named presets for ``type=`` in :func:`parse_cloud_spec`.
+CLOUD_PRESETS = {
+    # Stratocumulus deck: base ≈ 2 km, ≈ 1 km thick, τ ≈ 10 (Stephens 1978), water drops g ≈ 0.85.
+    "stratocumulus": dict(base_altitude_m=2000.0, thickness_m=1000.0, optical_depth=10.0, g=0.85,
+                          feature_size_m=3000.0),
+    # Thin cirrus: base ≈ 9 km, ≈ 1.5 km thick, τ ≈ 0.3 (Sassen & Cho 1992), ice g ≈ 0.75, large
+    # features.
+    "cirrus": dict(base_altitude_m=9000.0, thickness_m=1500.0, optical_depth=0.3, g=0.75,
+                   feature_size_m=10000.0),
+}
+
+_SPEC_KEYS = {
+    "coverage": ("coverage", float),
+    "base": ("base_altitude_m", float),
+    "thickness": ("thickness_m", float),
+    "tau": ("optical_depth", float),
+    "g": ("g", float),
+    "back_g": ("back_g", float),
+    "back_weight": ("back_weight", float),
+    "albedo": ("single_scattering_albedo", float),
+    "seed": ("seed", int),
+    "scale": ("feature_size_m", float),
+    "wind_e": ("wind_east", float),
+    "wind_n": ("wind_north", float),
+    "octaves": ("octaves", int),
+    "softness": ("edge_softness", float),
+    "samples": ("path_samples", int),
+    "type": ("type", str),
+}
+
+
+def parse_cloud_spec(spec: str) -> CloudLayer:
+    """Parse a ``--clouds KEY=VALUE,...`` string into a :class:`CloudLayer`.
+
+    Keys: coverage (0..1), base (m), thickness (m), tau (vertical optical depth), g, back_g,
+    back_weight, albedo (single-scattering albedo), seed (int), scale (feature size, m), wind_e /
+    wind_n (pattern offset east / north, m), octaves (int), softness, samples (int), type (a preset
+    of ``CLOUD_PRESETS``, applied first whatever its position). ``""`` or ``"none"`` gives a clear
+    sky (coverage 0).
+
+    Raises
+    ------
+    ValueError
+        Naming the bad key or value and listing the valid keys / presets.
+
+    Examples
+    --------
+    >>> c = parse_cloud_spec("coverage=0.5,base=2000,thickness=800,tau=5,seed=3")
+    >>> c.coverage, c.base_altitude_m, c.thickness_m, c.optical_depth, c.seed
+    (0.5, 2000.0, 800.0, 5.0, 3)
+    """
+    valid = ", ".join(_SPEC_KEYS)
+    text = spec.strip()
+    if text.lower() in ("", "none", "clear"):
+        return CloudLayer(coverage=0.0)
+    values: dict[str, object] = {}
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        if "=" not in item:
+            raise ValueError(f"clouds: expected KEY=VALUE, got {item!r}; valid keys: {valid}")
+        key, _, raw = item.partition("=")
+        key = key.strip().lower()
+        raw = raw.strip()
+        if key not in _SPEC_KEYS:
+            raise ValueError(f"clouds: unknown key {key!r}; valid keys: {valid}")
+        if key in values:
+            raise ValueError(f"clouds: key {key!r} given twice")
+        field, conv = _SPEC_KEYS[key]
+        try:
+            v = conv(raw)
+        except ValueError:
+            kind = {float: "a number", int: "an integer", str: "a name"}[conv]
+            raise ValueError(f"clouds: {key}={raw!r} is not {kind}") from None
+        if conv is float and not np.isfinite(v):
+            raise ValueError(f"clouds: {key}={raw!r} must be finite")
+        values[key] = v
+    kwargs: dict[str, object] = {}
+    if "type" in values:
+        preset = str(values.pop("type")).lower()
+        if preset not in CLOUD_PRESETS:
+            raise ValueError(f"clouds: unknown type {preset!r}; valid types: {', '.join(CLOUD_PRESETS)}")
+        kwargs.update(CLOUD_PRESETS[preset])
+    wind = [0.0, 0.0]
+    for key, v in values.items():
+        field = _SPEC_KEYS[key][0]
+        if field == "wind_east":
+            wind[0] = v
+        elif field == "wind_north":
+            wind[1] = v
+        else:
+            kwargs[field] = v
+    kwargs["wind_offset_m"] = tuple(wind)
+    try:
+        return CloudLayer(**kwargs)
+    except ValueError as exc:
+        raise ValueError(f"clouds: {exc}") from None

@@ -1,0 +1,72 @@
+"""`nightpipe ephemeris` and `nightpipe moon` as a user runs them, checked against astropy and the model."""
+
+import json
+
+import numpy as np
+import pytest
+
+from nightpipe import io
+from nightpipe.cli import main
+
+
+def run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_ephemeris_json_matches_astropy(capsys):
+    from astropy.utils import iers
+
+    iers.conf.auto_download = False
+    iers.conf.auto_max_age = None
+    import astropy.units as u
+    from astropy.coordinates import AltAz, EarthLocation, SkyCoord, get_body
+    from astropy.time import Time
+
+    code, out, err = run(["ephemeris", "--lat", "28.76", "--lon", "-17.89", "--elevation", "2400",
+                          "--time", "2020-03-01T23:00:00+01:00", "--no-refraction", "--star", "32349",
+                          "--json"], capsys)
+    assert code == 0, err
+    d = json.loads(out)
+    assert set(d) == {"time_utc", "observer", "sun", "moon", "planets", "stars"}
+    assert d["time_utc"].startswith("2020-03-01T22:00:00")
+    assert set(d["planets"]) == {"mercury", "venus", "mars", "jupiter", "saturn"}
+    loc = EarthLocation.from_geodetic(-17.89 * u.deg, 28.76 * u.deg, 2400 * u.m)
+    t = Time("2020-03-01T22:00:00", scale="utc")
+    frame = AltAz(obstime=t, location=loc, pressure=0 * u.hPa)
+    moon = get_body("moon", t, loc).transform_to(frame)
+    sep = np.hypot((d["moon"]["altitude_deg"] - moon.alt.deg),
+                   (d["moon"]["azimuth_deg"] - moon.az.deg) * np.cos(np.radians(moon.alt.deg))) * 3600
+    assert sep < 20.0  # arcseconds
+    sirius = SkyCoord(101.2872 * u.deg, -16.7161 * u.deg).transform_to(frame)
+    assert abs(d["stars"]["HIP 32349"]["altitude_deg"] - sirius.alt.deg) * 3600 < 5.0
+    assert d["stars"]["HIP 32349"]["magnitude_v"] == pytest.approx(-1.44)
+    assert 0.0 <= d["moon"]["illuminated_fraction"] <= 1.0
+    assert d["moon"]["illuminance_lux"] > 0
+
+
+def test_ephemeris_table_and_errors(capsys):
+    code, out, _ = run(["ephemeris", "--lat", "52", "--lon", "0", "--time", "2026-06-21T12:00:00Z"], capsys)
+    assert code == 0 and "north through east" in out and "Jupiter" in out
+    for args, exit_code in ([["--lat", "91", "--lon", "0", "--time", "2026-01-01T00:00:00Z"], 2],
+                            [["--lat", "10", "--lon", "0", "--time", "tomorrow"], 1],
+                            [["--lat", "10", "--lon", "0", "--time", "1500-01-01T00:00:00Z"], 1],
+                            [["--lat", "10", "--lon", "0", "--time", "2026-01-01T00:00:00Z", "--star", "99999999"], 1]):
+        code, _, err = run(["ephemeris", *args], capsys)
+        assert code == exit_code and err.startswith("nightpipe: error:") and len(err.strip().splitlines()) == 1
+
+
+def test_moon_exr_illuminance_matches_ephemeris(tmp_path, capsys):
+    args = ["--lat", "48.85", "--lon", "2.35", "--time", "2026-12-24T20:00:00Z"]
+    code, out, err = run(["moon", *args, "--size", "192", "-o", str(tmp_path / "moon.exr")], capsys)
+    assert code == 0, err
+    img = io.read_image(str(tmp_path / "moon.exr"))
+    fov = img.fov_deg
+    px_sr = (np.radians(fov) / img.width) ** 2  # small field: pixels are squares of equal solid angle
+    E_lux = float(img.xyzv[..., 1].sum()) * px_sr
+    code, out, _ = run(["ephemeris", *args, "--json"], capsys)
+    ref = json.loads(out)["moon"]["illuminance_lux"]
+    assert E_lux == pytest.approx(ref, rel=0.03)
+    code, _, err = run(["moon", *args, "--size", "64", "-o", str(tmp_path / "moon.png")], capsys)
+    assert code == 0 and (tmp_path / "moon.png").exists()
