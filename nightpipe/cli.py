@@ -157,6 +157,8 @@ def grade(ctx, input, output, graph_file, sets, fov, layer, colorspace, nits, ou
         for w in rep.warnings:
             _warn(w)
     if stats:
+        for n in rep.notes:
+            _info(n)
         _print_stats(rep)
 
 

@@ -41,6 +41,7 @@ class GradeReport:
     seconds: float
     stats: list = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
     read_seconds: float = 0.0
     write_seconds: float = 0.0
 
@@ -144,7 +145,8 @@ def grade_file(
         L_wa_cd_m2=result.context.L_wa_cd_m2,
         seconds=time.perf_counter() - t_start,
         stats=result.stats,
-        warnings=warnings + notes,
+        warnings=warnings,
+        notes=notes,
         read_seconds=t_read,
         write_seconds=t_write,
     )

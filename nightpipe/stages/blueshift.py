@@ -95,31 +95,61 @@ def blueshift_Jensen2001(
     if not (0.0 < xb < 1.0 and 0.0 < yb < 1.0 and xb + yb < 1.0):
         raise ValueError(f"blueshift: (xb, yb) = ({xb}, {yb}) is not a valid chromaticity")
     src = as_xyzv(xyzv)
-    X = src[..., 0].astype(np.float64)
-    Y = src[..., 1].astype(np.float64)
-    Z = src[..., 2].astype(np.float64)
-    V = src[..., 3].astype(np.float64)
-
-    s = mesopic_weight_Jensen2001(Y).astype(np.float64)
-    w = strength * (1.0 - s)  # weight of the scotopic (blue) component; paper: 1 − s
-
-    W = X + Y + Z
-    ok = W > 0
-    safeW = np.where(ok, W, 1.0)
-    x = np.where(ok, X / safeW, xb)
-    y = np.where(ok, Y / safeW, yb)
-    x = w * xb + (1.0 - w) * x
-    y = w * yb + (1.0 - w) * y
-    Yn = w * SCOTOPIC_TO_PHOTOPIC_Y * V + (1.0 - w) * Y
-    # y > 0 always here: it blends yb > 0 with an input y that is either yb or Y/W (Y > 0 needed
-    # for w < 1 wherever s > 0; where Y ≤ 0, s = 0 and y = w·yb + (1 − w)·y_in).
-    y = np.where(y > 1e-12, y, yb)
-    Xn = x * Yn / y
-    Zn = (1.0 - x - y) * Yn / y
-
     out = np.empty(src.shape, dtype=np.float32)
-    out[..., 0] = Xn
-    out[..., 1] = Yn
-    out[..., 2] = Zn
-    out[..., 3] = V
+    _parallel_rows(lambda a, b: _blueshift_rows(src[a:b], out[a:b], strength, xb, yb), src.shape[0])
     return out
+
+
+def _blueshift_rows(src: np.ndarray, out: np.ndarray, strength: float, xb: float, yb: float) -> None:
+    """The §3.1 shift for a band of rows, in float32 with in-place ufuncs (no float64 copies)."""
+    f32 = np.float32
+    X, Y, Z, V = (np.ascontiguousarray(src[..., i]) for i in range(4))
+    # w = strength · (1 − s), s the smoothstep of u = (log10 Y + 2) / 2.6 clipped to [0, 1].
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.log10(Y)
+    u -= f32(LOG10_Y_SCOTOPIC)
+    u *= f32(1.0 / (LOG10_Y_PHOTOPIC - LOG10_Y_SCOTOPIC))
+    np.nan_to_num(u, copy=False, nan=0.0, neginf=0.0)  # Y ≤ 0 or NaN → scotopic
+    np.clip(u, f32(0.0), f32(1.0), out=u)
+    w = u * u
+    w *= f32(3.0) - f32(2.0) * u  # s
+    w *= f32(-strength)
+    w += f32(strength)  # w = strength (1 − s)
+    one_w = f32(1.0) - w
+    # Input chromaticity; pixels with X + Y + Z ≤ 0 take (xb, yb).
+    W = X + Y
+    W += Z
+    ok = W > 0
+    np.divide(f32(1.0), W, out=W, where=ok)
+    x = np.where(ok, X * W, f32(xb))
+    y = np.where(ok, Y * W, f32(yb))
+    zb = 1.0 - xb - yb
+    z = np.where(ok, Z * W, f32(zb))  # blended directly: Z = r − X − Y would cancel in float32
+    # Blend toward (xb, yb) and mix Y with the scaled scotopic luminance.
+    x *= one_w
+    x += w * f32(xb)
+    y *= one_w
+    y += w * f32(yb)
+    z *= one_w
+    z += w * f32(zb)
+    Yn = Y * one_w
+    Yn += w * (f32(SCOTOPIC_TO_PHOTOPIC_Y) * V)
+    # y > 0: it blends yb > 0 with either yb or Y/W ≥ 0; guard round-off at tiny weights.
+    np.maximum(y, f32(1e-12), out=y)
+    r = Yn / y  # X + Y + Z of the output
+    out[..., 0] = x * r
+    out[..., 1] = Yn
+    out[..., 2] = z * r
+    out[..., 3] = V
+
+
+def _parallel_rows(fn, n_rows: int, min_rows: int = 128) -> None:
+    """Run ``fn(start, stop)`` over row bands on two threads (numpy's ufuncs release the GIL)."""
+    if n_rows < 2 * min_rows:
+        fn(0, n_rows)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    cuts = np.linspace(0, n_rows, 5).astype(int)
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        list(ex.map(lambda ab: fn(*ab), zip(cuts[:-1], cuts[1:])))
