@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: demo test bench install install-test clean golden ocio
+.PHONY: demo test bench install install-test clean golden ocio pictures
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,15 @@ golden: $(STAMP_TEST)
 
 ocio: $(STAMP)
 	$(VENV)/bin/nightpipe ocio build -o ocio_config
+
+# Every picture in the README, made by the project's own code.
+pictures: $(STAMP_TEST)
+	$(VENV)/bin/nightpipe demo -o out
+	cp out/demo_stages.png docs/demo_stages.png
+	$(PY) bench/moon_phase_curve.py docs
+	$(PY) examples/ocio_views.py docs
+	$(PY) bench/glare_validation.py --png docs/glare_kernel.png --no-peer --repeat 1
+	$(PY) examples/sky_gallery.py docs
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -517,6 +517,64 @@ def moon(lat, lon, elevation, time_iso, size, fov, no_earthshine, output, force)
                f"{float(g.phase_angle_deg):.1f}°, {100 * float(g.illuminated_fraction):.1f} % lit")
 
 
+# ------------------------------------------------------------------------------------ sky
+
+
+@cli.command()
+@click.option("--lat", type=float, required=True, metavar="DEG", help="Geodetic latitude, north +.")
+@click.option("--lon", type=float, required=True, metavar="DEG", help="Longitude, east +.")
+@click.option("--elevation", type=float, default=0.0, show_default=True, metavar="M")
+@click.option("--time", "time_iso", required=True, metavar="ISO", help="ISO 8601 time (UTC or offset).")
+@click.option("--projection", type=click.Choice(["fisheye", "equirect"]), default="fisheye", show_default=True,
+              help="fisheye: zenith at the centre, north up, east left (lying on your back).")
+@click.option("--size", default=512, show_default=True, metavar="PX")
+@click.option("--components", default="all", show_default=True, metavar="LIST",
+              help="moon, sun, stars, planets, airglow, zodiacal, galactic, atmosphere, clouds "
+                   "(e.g. 'all,-clouds' or 'moon,atmosphere').")
+@click.option("--clouds", "clouds", metavar="KEY=VALUE,...",
+              help="Cloud layer, e.g. coverage=0.5,base=2000,thickness=800,tau=5,seed=3.")
+@click.option("--solar-activity", type=click.Choice(["min", "mean", "max"]), default="min", show_default=True)
+@click.option("-o", "--output", required=True, metavar="OUT", help="sky.exr (XYZV + T) or sky.png (graded).")
+@click.option("--report", "report_path", metavar="FILE", help="Write the sky report as JSON.")
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
+@click.option("-q", "--quiet", is_flag=True)
+def sky(lat, lon, elevation, time_iso, projection, size, components, clouds, solar_activity, output,
+        report_path, force, quiet):
+    """Render the whole sky for a place and time into an XYZV EXR in absolute units (with a T channel)."""
+    import tempfile
+
+    from render_stub import starfield
+
+    from . import io
+    from .pipeline import grade_file
+
+    _check_observer(lat, lon)
+    if not 16 <= size <= 8192:
+        raise NightpipeUsageError(f"--size {size} must be between 16 and 8192 px")
+    kind = io.output_kind(output)
+    if not force and Path(output).exists():
+        raise click.ClickException(f"{output} exists; use --force to overwrite")
+
+    def progress(msg, *_):
+        if not quiet:
+            _info(str(msg))
+
+    kw = dict(elevation_m=elevation, projection=projection, size_px=size, components=components,
+              clouds=clouds, solar_activity=solar_activity, progress=progress)
+    if kind == "exr":
+        rep = starfield.render_sky_to_file(output, lat, lon, time_iso, report_path=report_path, force=force, **kw)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            exr = Path(tmp) / "sky.exr"
+            rep = starfield.render_sky_to_file(exr, lat, lon, time_iso, report_path=report_path, force=force, **kw)
+            grade_file(exr, output, force=force)
+    z = rep.get("zenith", {})
+    lux = rep.get("horizontal_illuminance_lux", {}).get("total")
+    if not quiet:
+        _info(f"wrote {output}: zenith V = {z.get('v_mag_arcsec2', float('nan')):.2f} mag/arcsec², "
+              f"horizontal illuminance {lux if lux is not None else float('nan'):.3g} lux")
+
+
 # ------------------------------------------------------------------------------------ entry
 
 
