@@ -99,6 +99,14 @@ def grade_file(
     warnings = list(img.warnings)
     if fov_deg is None:
         fov_deg = img.fov_deg
+        projection = str(img.attributes.get("nightpipe:projection", "perspective"))
+        if fov_deg is not None and projection.lower() not in ("perspective", "pinhole", ""):
+            from .stages._common import pinhole_equivalent_fov_deg
+
+            eq = pinhole_equivalent_fov_deg(projection, fov_deg)
+            notes.append(f"{projection} image, {fov_deg:g}° across: the stages use the pinhole "
+                         f"field of view with the same pixels per degree, {eq:.1f}°")
+            fov_deg = eq
         if fov_deg is None:
             fov_deg = DEFAULT_FOV_DEG
             warnings.append(

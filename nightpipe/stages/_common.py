@@ -40,3 +40,22 @@ def pixels_per_degree(width_px: int, fov_deg: float) -> float:
 def luminance(xyzv: np.ndarray) -> np.ndarray:
     """Photopic luminance Y (cd/m²) of an XYZV array, as a float32 (H, W) view."""
     return xyzv[..., 1]
+
+
+def pinhole_equivalent_fov_deg(projection: str, fov_deg: float) -> float:
+    """The pinhole field of view with the same pixels per degree at the image centre.
+
+    The stages size their kernels with :func:`pixels_per_degree`, which assumes a pinhole image.
+    An equidistant fisheye or an equirectangular image of horizontal field ``fov_deg`` has
+    ``W / fov_deg`` pixels per degree everywhere; the pinhole image with that density at its
+    centre has ``tan(f/2) = (π/360) · fov_deg``: 115.04° for a 180° fisheye, 144.69° for a 360°
+    equirectangular image. ``projection`` ``"perspective"`` (or ``"pinhole"``) returns ``fov_deg``.
+    """
+    p = str(projection).strip().lower()
+    if p in ("perspective", "pinhole", "rectilinear", ""):
+        return float(fov_deg)
+    if p not in ("fisheye", "equirect", "equirectangular", "latlong"):
+        raise ValueError(f"unknown projection {projection!r}; known: perspective, fisheye, equirect")
+    if not (0.0 < fov_deg <= 360.0):
+        raise ValueError(f"fov_deg must be in (0, 360] for a {p} image, got {fov_deg}")
+    return float(np.degrees(2.0 * np.arctan(np.pi / 360.0 * fov_deg)))

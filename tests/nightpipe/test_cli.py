@@ -146,3 +146,20 @@ def test_version_doctor_and_subprocess_entry(tmp_path):
     r = subprocess.run(NIGHTPIPE + ["grade", str(tmp_path / "nope.exr"), "-o", str(tmp_path / "x.png")],
                        capture_output=True, text=True)
     assert r.returncode == 1 and r.stderr.startswith("nightpipe: error:") and "Traceback" not in r.stderr
+
+
+def test_fisheye_fov_is_converted_to_the_pinhole_equivalent(tmp_path, capsys):
+    from nightpipe.stages._common import pinhole_equivalent_fov_deg, pixels_per_degree
+
+    # tan(f/2) = π/2 for a 180° fisheye; the same pixels per degree as W/180.
+    f = pinhole_equivalent_fov_deg("fisheye", 180.0)
+    assert f == pytest.approx(115.0367, abs=1e-3)
+    assert pixels_per_degree(512, f) == pytest.approx(512 / 180.0, rel=1e-9)
+    assert pinhole_equivalent_fov_deg("equirect", 360.0) == pytest.approx(144.6864, abs=1e-3)
+    src = tmp_path / "sky.exr"
+    io.write_xyzv_exr(src, np.full((32, 32, 4), 1e-3, np.float32),
+                      attributes={"nightpipe:fov": 180.0, "nightpipe:projection": "fisheye",
+                                  "nightpipe:units": "cd/m^2"})
+    code, _, err = run(["grade", str(src), "-o", str(tmp_path / "o.png"), "--stats"], capsys)
+    assert code == 0, err
+    assert "115.0°" in err
