@@ -378,14 +378,43 @@ def doctor():
 # ------------------------------------------------------------------------------------ demo
 
 
+#: Where `nightpipe demo` renders tonight's sky: the Roque de los Muchachos, La Palma.
+DEMO_SITE = {"lat": 28.76, "lon": -17.89, "elevation": 2400.0, "name": "La Palma (2400 m)"}
+
+
 @cli.command()
 @click.option("-o", "--output", "out_dir", default="out", show_default=True, metavar="DIR")
 @click.option("--size", default=768, show_default=True, help="Width of the test chart, px.")
-def demo(out_dir, size):
-    """Build the synthetic night test chart, grade it, write out/demo.{exr,png} and a contact sheet."""
+@click.option("--sky-size", default=512, show_default=True, help="Size of tonight's all-sky render, px.")
+@click.option("--no-sky", is_flag=True, help="Skip tonight's sky (the chart only).")
+@click.option("--time", "time_iso", metavar="ISO", help="Time of the sky render (default: tonight, 23:00 UTC).")
+def demo(out_dir, size, sky_size, no_sky, time_iso):
+    """Grade the night test chart (out/demo.*) and tonight's sky over La Palma (out/sky_tonight.*)."""
+    import datetime as dt
+
     from .demo import run_demo
 
     paths = run_demo(out_dir, width=size, log=_info)
+    if not no_sky:
+        from render_stub import starfield
+
+        from .pipeline import grade_file
+
+        if time_iso is None:
+            time_iso = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT23:00:00Z")
+        out = Path(out_dir)
+        exr, png = out / "sky_tonight.exr", out / "sky_tonight.png"
+        _info(f"rendering tonight's sky over {DEMO_SITE['name']} at {time_iso} "
+              "(the first run precomputes the atmosphere, about a minute)")
+        rep = starfield.render_sky_to_file(
+            exr, DEMO_SITE["lat"], DEMO_SITE["lon"], time_iso, elevation_m=DEMO_SITE["elevation"],
+            size_px=sky_size, report_path=out / "sky_tonight.json", force=True,
+            progress=lambda msg, *_: _info(str(msg)))
+        grade_file(exr, png, force=True)
+        z = rep.get("zenith", {})
+        _info(f"tonight's zenith: V = {z.get('v_mag_arcsec2', float('nan')):.2f} mag/arcsec²; "
+              f"graded → {png}")
+        paths += [exr, png, out / "sky_tonight.json"]
     for p in paths:
         click.echo(str(p))
 

@@ -177,16 +177,18 @@ AIRGLOW_LINES = {
 
 #: Airglow pseudo-continuum, R/Å: (solar minimum, solar maximum). Leinert et al. (1998) and Roach &
 #: Gordon (1973) give ≈ 0.5-1 R/Å in the green for the nightglow continuum (O₂ bands, NO₂
-#: chemiluminescence, unresolved OH). # NOTE: 0.53 R/Å is *calibrated* (not read off a source): it
-#: makes the solar-minimum zenith airglow V = 22.30 mag/arcsec² after 0.12 mag of extinction, 5/7 of
-#: La Palma's V = 21.9 dark sky (Benn & Ellison 1998: airglow : zodiacal ≈ 2.5 : 1). ×1.6 at solar
-#: maximum, so that the whole airglow is ≈ 0.5 mag brighter in V (Krisciunas 1997: ≈ 0.4-0.5 mag
-#: over the cycle; Benn & Ellison 1998).
-AIRGLOW_CONTINUUM_R_PER_A = (0.53, 0.53 * 1.6)
-#: Slope p of the pseudo-continuum, C(λ) = C · (λ/550 nm)^p in R/Å. # NOTE: p = 0 (flat photon rate
-#: per Å) is our choice: with the zodiacal light at the ecliptic pole it gives a dark-sky B−V of 0.80
-#: after extinction, La Palma's measured 22.7 − 21.9 (Benn & Ellison 1998); p = 1 would give 0.98.
-AIRGLOW_CONTINUUM_SLOPE = 0.0
+#: chemiluminescence, unresolved OH). # NOTE: 0.40 R/Å (at 550 nm) is *calibrated*, not read off a
+#: source: with the whole sky model (extinction, the atmosphere's scattering of the layer light,
+#: integrated starlight below V 8, diffuse galactic light, zodiacal light) it makes La Palma's
+#: solar-minimum zenith at high ecliptic and galactic latitude V = 21.75, B − V = 0.83 mag/arcsec²
+#: (Benn & Ellison 1998 measured 21.9 and 0.8-0.9; bench/sky_validation.py). An earlier value of
+#: 0.53 R/Å was fitted to extinction alone and left the full sky 0.27 mag too bright and too blue.
+#: ×1.6 at solar maximum, so that the whole airglow is ≈ 0.5 mag brighter in V (Krisciunas 1997:
+#: ≈ 0.4-0.5 mag over the cycle; Benn & Ellison 1998).
+AIRGLOW_CONTINUUM_R_PER_A = (0.40, 0.40 * 1.6)
+#: Slope p of the pseudo-continuum, C(λ) = C · (λ/550 nm)^p in R/Å. # NOTE: p = 1 (rising toward the
+#: red, like the O₂/NO₂ continuum) is calibrated with the sky's B − V, as above.
+AIRGLOW_CONTINUUM_SLOPE = 1.0
 
 #: Layer altitudes, m: OI 557.7 ≈ 97 km, Na ≈ 92 km, OI 630 ≈ 250 km, OH ≈ 87 km (PHYSICS.md §4;
 #: Roach & Gordon 1973; Meinel 1950); continuum ≈ 90 km (# NOTE: assumed, O₂/NO₂ near the OI/Na

@@ -1,0 +1,355 @@
+"""Validation of the sky model (render_stub.sky) against published night-sky figures.
+
+Prints every figure; writes the twilight table (CSV) and its plot (PNG) into OUT_DIR.
+
+    .venv/bin/python bench/sky_validation.py OUT_DIR [--no-scan]
+
+1. Dark sky. La Palma (28.76 N, 17.89 W, 2400 m), near solar minimum (2019-2020), Sun and Moon
+   below −18°, zenith at high galactic and ecliptic latitude (found by a scan of 2019-2020 at 1 h
+   steps unless --no-scan). Truth: V = 21.9, B = 22.7 mag/arcsec² (Benn & Ellison 1998; the task:
+   V = 21.9 ± 0.2, B − V = 0.9 ± 0.2), airglow : zodiacal ≈ 2.5 : 1 (± 40 %). Per component, with and
+   without the integrated light of the stars fainter than V = 8 (which Benn & Ellison's CCD frames
+   resolve), toward the horizon and the ecliptic.
+2. Moonlit sky against Krisciunas & Schaefer 1991 (PASP 103, 1033) over a grid of Moon phase
+   (0-90°), Moon altitude (10-70°), target altitude (20-90°) and Moon-target separation (20-120°):
+   the scattered moonlight alone on both sides (no dark-sky part), the model's extinction k equal to
+   the atmosphere's zenith V extinction, the Moon at K&S's own brightness (their phase law) so that
+   only the atmospheres are compared, and again with render_stub.moon's photometry.
+3. Zenith V extinction at 2400 m and at sea level (truth: 0.10-0.20 and 0.15-0.30 mag).
+4. Full-Moon and daylight horizontal illuminance (truth: 0.1-0.3 lux; 80,000-130,000 lux at a
+   70° Sun).
+5. Twilight: zenith V, B and luminance for Sun altitudes +5° … −24° (La Palma, 2020-04-22, new Moon
+   on the 23rd), the Sun's share, the dark-sky level reached by −18°.
+6. A what-if (no file is changed): the dark sky with the airglow continuum of render_stub.emission
+   recalibrated for the full sky model, to size the proposed patch.
+
+All figures use the renderer's default atmosphere tables (Bruneton 2017 constants).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import itertools
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from render_stub import astro, emission, spectra, stars  # noqa: E402
+from render_stub import moon as moon_mod  # noqa: E402
+from render_stub import sky  # noqa: E402
+from render_stub.atmosphere import Atmosphere, band_average, synthetic_mag_arcsec2, synthetic_magnitude  # noqa: E402
+
+LA_PALMA = (28.76, -17.89, 2400.0)
+DARK_TIME = "2020-05-18T01:30:00Z"
+ZENITH = np.array([[0.0, 0.0, 1.0]])
+YBAR = spectra.xyzv_weights()[:, 1]
+
+
+def V(L):
+    return float(synthetic_mag_arcsec2(np.asarray(L, dtype=np.float64), "V"))
+
+
+def B(L):
+    return float(synthetic_mag_arcsec2(np.asarray(L, dtype=np.float64), "B"))
+
+
+def section(title):
+    print()
+    print(title)
+    print("-" * len(title))
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def scan_dark_times(step_min=60):
+    """Dark La Palma times in 2019-2020 ranked by min(|b|, |β|) of the zenith."""
+    lat, lon, el = LA_PALMA
+    t0 = dt.datetime(2019, 1, 1, 20)
+    times = [t0 + dt.timedelta(minutes=step_min * i) for i in range(2 * 365 * 24 * 60 // step_min)]
+    times = [t for t in times if t.hour >= 20 or t.hour <= 6]
+    iso = [t.strftime("%Y-%m-%dT%H:%M:%SZ") for t in times]
+    T = astro.parse_time(iso)
+    s = np.asarray(astro.sun_position(T, lat, lon, el).altitude_deg)
+    m = np.asarray(astro.moon_position(T, lat, lon, el).altitude_deg)
+    ok = np.flatnonzero((s < -18) & (m < -18))
+    best = []
+    for i in ok:
+        M = sky.icrs_to_enu_matrix(iso[i], lat, lon, el)
+        z = M.T @ np.array([0.0, 0.0, 1.0])
+        b = math.degrees(math.asin((stars.ICRS_TO_GALACTIC @ z)[2]))
+        beta = math.degrees(math.asin((sky._rot_x(sky.OBLIQUITY_J2000_DEG) @ z)[2]))
+        best.append((min(abs(b), abs(beta)), iso[i], b, beta))
+    best.sort(reverse=True)
+    return len(iso), len(ok), best[:5]
+
+
+def dark_sky(do_scan):
+    section("1. Dark sky, La Palma zenith, solar minimum (Benn & Ellison 1998: V 21.9, B 22.7)")
+    if do_scan:
+        t0 = time.perf_counter()
+        n, n_dark, best = scan_dark_times()
+        print(f"scan 2019-2020 at 1 h steps: {n} night samples, {n_dark} with Sun and Moon < -18 deg "
+              f"({time.perf_counter() - t0:.1f} s); best zenith min(|b|, |beta|):")
+        for r in best:
+            print(f"   {r[1]}  b = {r[2]:+.1f} deg  beta = {r[3]:+.1f} deg")
+    m = sky.SkyModel(*LA_PALMA, DARK_TIME)
+    zg = m.enu_to_galactic @ np.array([0.0, 0.0, 1.0])
+    ze = m.enu_to_ecliptic @ np.array([0.0, 0.0, 1.0])
+    dlon, lat = emission.enu_to_helioecliptic(ZENITH, m.enu_to_ecliptic, m.sun_ecliptic_lon_deg)
+    print(f"chosen {DARK_TIME}: Sun {m.sun_altitude_deg:.1f} deg, Moon {m.moon_altitude_deg:.1f} deg; zenith "
+          f"b = {math.degrees(math.asin(zg[2])):+.1f}, beta = {math.degrees(math.asin(ze[2])):+.1f}, "
+          f"lambda - lambda_sun = {float(dlon[0]):.1f} deg")
+    parts = m.radiance_components(ZENITH)
+    tot = sum(parts.values())[0]
+    print(f"{'component':<11}{'V':>8}{'B':>8}{'B-V':>7}{'V flux %':>10}")
+    for k, L in parts.items():
+        L = L[0]
+        if band_average(L, "V") <= 0:
+            continue
+        print(f"{k:<11}{V(L):8.2f}{B(L):8.2f}{B(L) - V(L):7.2f}{100 * band_average(L, 'V') / band_average(tot, 'V'):10.1f}")
+    print(f"{'total':<11}{V(tot):8.2f}{B(tot):8.2f}{B(tot) - V(tot):7.2f}   (truth V 21.9 +- 0.2, B-V 0.9 +- 0.2)")
+    between = tot - parts["stars"][0]
+    print(f"{'no ISL':<11}{V(between):8.2f}{B(between):8.2f}{B(between) - V(between):7.2f}"
+          "   (between the stars: without the integrated light of the stars V > 8)")
+    # airglow and zodiacal pieces: direct (T L) and scattered
+    atm = m.atmosphere
+    T = atm.transmittance(ZENITH, LA_PALMA[2])[0].astype(np.float64)
+    Lz = sum(layer.zenith_spectral_radiance for layer in emission.airglow_layers("min"))
+    ag = parts["airglow"][0].astype(np.float64)
+    print(f"airglow: above the atmosphere V {V(Lz):.2f} B {B(Lz):.2f}; T*L V {V(T * Lz):.2f} B {B(T * Lz):.2f} "
+          f"(B-V {B(T * Lz) - V(T * Lz):.2f}); scattered layer light V {V(ag - T * Lz):.2f} B {B(ag - T * Lz):.2f} "
+          f"(B-V {B(ag - T * Lz) - V(ag - T * Lz):.2f}, {100 * band_average(ag - T * Lz, 'V') / band_average(T * Lz, 'V'):.1f} % "
+          "of the direct part in V)")
+    ratio = band_average(parts["airglow"][0], "V") / band_average(parts["zodiacal"][0], "V")
+    print(f"airglow : zodiacal (V flux) = {ratio:.2f} : 1   (truth 2.5 : 1 +- 40 %: 1.5-3.5)")
+    print(f"zenith extinction V {atm.zenith_extinction_mag(LA_PALMA[2], 'V'):.3f}, B {atm.zenith_extinction_mag(LA_PALMA[2], 'B'):.3f} mag")
+    # toward the horizon
+    print("V (mag/arcsec2) by altitude and azimuth:")
+    alts = [90, 60, 40, 20, 10, 5]
+    print("   az\\alt " + "".join(f"{a:>7d}" for a in alts))
+    for az in (0, 90, 180, 270):
+        d = astro.altaz_to_enu(np.array(alts, float), np.full(len(alts), float(az)))
+        print(f"   {az:>6d} " + "".join(f"{V(L):7.2f}" for L in m.radiance(d)))
+    a = np.radians(np.arange(0.0, 360.0, 5.0))
+    ring = np.stack([np.sin(a) * math.sqrt(0.5), np.cos(a) * math.sqrt(0.5), np.full(a.size, math.sqrt(0.5))], -1)
+    beta = np.degrees(np.arcsin((ring @ m.enu_to_ecliptic.T)[:, 2]))
+    Lr = m.radiance(ring)
+    zodi = m.radiance_components(ring)["zodiacal"]
+    i, j = int(np.argmin(np.abs(beta))), int(np.argmax(np.abs(beta)))
+    print(f"at 45 deg altitude: nearest the ecliptic (beta {beta[i]:+.1f}) V {V(Lr[i]):.2f} (zodiacal {V(zodi[i]):.2f}); "
+          f"farthest (beta {beta[j]:+.1f}) V {V(Lr[j]):.2f} (zodiacal {V(zodi[j]):.2f})")
+    lux = m.horizontal_illuminance_lux()
+    print("horizontal illuminance, lux: " + ", ".join(f"{k} {v:.3g}" for k, v in lux.items()))
+    return m
+
+
+def ks_grid(atmosphere, h, moon_source="ks"):
+    k = atmosphere.zenith_extinction_mag(h, "V")
+    rows = []
+    for alpha, am, at, rho in itertools.product([0, 30, 60, 90], [10, 30, 50, 70], [20, 45, 70, 90],
+                                                [20, 45, 70, 95, 120]):
+        c = (math.cos(math.radians(rho)) - math.sin(math.radians(am)) * math.sin(math.radians(at))) / (
+            math.cos(math.radians(am)) * math.cos(math.radians(at)) + 1e-15)
+        if abs(c) > 1:
+            continue
+        daz = math.acos(c)
+        s = np.array([0.0, math.cos(math.radians(am)), math.sin(math.radians(am))])
+        v = np.array([[math.cos(math.radians(at)) * math.sin(daz), math.cos(math.radians(at)) * math.cos(daz),
+                       math.sin(math.radians(at))]])
+        g = {kk: vv for kk, vv in moon_mod.simple_moon_geometry(alpha).items() if kk != "axis_angle_deg"}
+        E = moon_mod.moon_spectral_irradiance(**g)
+        if moon_source == "ks":
+            m_ks = -12.73 + 0.026 * alpha + 4e-9 * alpha ** 4
+            E = E * 10 ** (-0.4 * (m_ks - float(synthetic_magnitude(E, "V"))))
+        ours = V(atmosphere.sky_radiance(v, s, E, h)[0])
+        ref = float(sky.krisciunas_schaefer_1991_v_mag(alpha, 90 - am, 90 - at, rho, k))
+        rows.append((alpha, am, at, rho, ours, ref, ours - ref))
+    return k, np.array(rows)
+
+
+def moonlit():
+    section("2. Moonlit sky vs Krisciunas & Schaefer 1991 (scattered moonlight alone, V mag/arcsec2)")
+    print("grid: phase 0/30/60/90, Moon alt 10/30/50/70, target alt 20/45/70/90, separation 20/45/70/95/120 "
+          "(geometrically possible combinations); difference = ours - K&S (positive: ours fainter)")
+    cases = [("default atmosphere (aerosol tau 0.0053, g 0.8), sea level", sky.get_atmosphere(0.1), 0.0),
+             ("default atmosphere, 2400 m", sky.get_atmosphere(0.1), 2400.0),
+             ("aerosol tau(550) 0.04, g 0.7 (continental), sea level", None, 0.0)]
+    for label, atm, h in cases:
+        if atm is None:
+            t0 = time.perf_counter()
+            atm = Atmosphere(aerosol_optical_depth=0.04, mie_asymmetry_g=0.7)
+            atm.precompute()
+            label += f" [tables {time.perf_counter() - t0:.1f} s]"
+        for src in ("ks", "ours"):
+            k, r = ks_grid(atm, h, src)
+            d = r[:, -1]
+            what = "Moon at K&S brightness" if src == "ks" else "render_stub.moon photometry"
+            print(f"{label}, {what}: k_V = {k:.3f}, n = {len(d)}: mean {d.mean():+.3f}, min {d.min():+.3f}, "
+                  f"max {d.max():+.3f}, rms {math.sqrt((d ** 2).mean()):.3f}, |d| <= 0.3 for "
+                  f"{100 * np.mean(np.abs(d) <= 0.3):.0f} %")
+            if src == "ks":
+                print("      by separation: " + ", ".join(
+                    f"{int(x)} deg {d[r[:, 3] == x].mean():+.2f} [{d[r[:, 3] == x].min():+.2f}, {d[r[:, 3] == x].max():+.2f}]"
+                    for x in (20, 45, 70, 95, 120)))
+                worst = r[np.argmax(np.abs(d))]
+                print(f"      worst: phase {worst[0]:.0f}, Moon alt {worst[1]:.0f}, target alt {worst[2]:.0f}, "
+                      f"sep {worst[3]:.0f}: ours {worst[4]:.2f}, K&S {worst[5]:.2f}")
+
+
+def extinction():
+    section("3. Zenith extinction (truth: V 0.10-0.20 mag at 2400 m, 0.15-0.30 at sea level)")
+    atm = sky.get_atmosphere(0.1)
+    for h in (2400.0, 0.0):
+        print(f"{h:6.0f} m: V {atm.zenith_extinction_mag(h, 'V'):.3f} mag, B {atm.zenith_extinction_mag(h, 'B'):.3f} mag")
+
+
+def illuminance():
+    section("4. Horizontal illuminance (truth: full Moon high 0.1-0.3 lux; Sun at 70 deg 80,000-130,000 lux)")
+    for site, t, label in [(LA_PALMA, "2020-12-29T23:00:00Z", "full Moon"),
+                           (LA_PALMA, "2020-12-30T00:00:00Z", "full Moon"),
+                           (LA_PALMA, "2020-12-30T01:00:00Z", "full Moon near the zenith"),
+                           ((28.76, -17.89, 0.0), "2020-12-30T01:00:00Z", "same, sea level"),
+                           (LA_PALMA, "2020-04-08T00:30:00Z", "perigee full Moon (supermoon)"),
+                           ((43.45, 0.0, 0.0), "2024-06-21T12:02:00Z", "Sun at 70 deg")]:
+        m = sky.SkyModel(*site, t)
+        lux = m.horizontal_illuminance_lux()
+        g = m.moon_geometry
+        if "Sun" in label:
+            print(f"{label:<32} {t} ({site[0]:.2f}, {site[1]:.2f}, {site[2]:.0f} m): Sun {m.sun_altitude_deg:.2f} deg: "
+                  f"total {lux['total']:,.0f} lux (direct {lux['direct']:,.0f}, sky {lux['sky']:,.0f})")
+            continue
+        E = m.moon_irradiance
+        a, d, r = float(g.phase_angle_deg), float(g.distance_km), float(g.sun_distance_km)
+        m_ks = -12.73 + 0.026 * a + 4e-9 * a ** 4 + 5 * math.log10(d / 384400.0) + 5 * math.log10(r / astro.AU_KM)
+        print(f"{label:<32} {t} ({site[2]:.0f} m): Moon alt {m.moon_altitude_deg:.1f}, phase {a:.2f}, {d:,.0f} km: "
+              f"total {lux['total']:.3f} lux (direct {lux['direct']:.3f}, sky {lux['sky']:.4f}); Moon outside the "
+              f"atmosphere V {float(synthetic_magnitude(E, 'V')):.2f} (K&S/Allen {m_ks:.2f})")
+        Ek = E * 10 ** (-0.4 * (m_ks - float(synthetic_magnitude(E, "V"))))
+        m.moon_irradiance = Ek
+        m._cache.clear()
+        print(f"{'':<32} with the Moon at K&S brightness: {m.horizontal_illuminance_lux()['total']:.3f} lux")
+
+
+def twilight(out_dir):
+    section("5. Twilight: zenith brightness vs Sun altitude (La Palma, evening of 2020-04-22)")
+    lat, lon, el = LA_PALMA
+    lo, hi = dt.datetime(2020, 4, 22, 18, 0), dt.datetime(2020, 4, 22, 23, 0)
+
+    def sun_alt(t):
+        return float(astro.sun_position(t.strftime("%Y-%m-%dT%H:%M:%SZ"), lat, lon, el).altitude_deg)
+
+    def time_for(alt):
+        a, b = lo, hi
+        for _ in range(40):
+            mid = a + (b - a) / 2
+            if sun_alt(mid) > alt:
+                a = mid
+            else:
+                b = mid
+        return mid.strftime("%Y-%m-%dT%H:%M:%SZ")
+
+    rows = []
+    print(f"{'sun deg':>8}{'time UTC':>22}{'moon deg':>9}{'V':>8}{'B':>8}{'Y cd/m2':>11}{'V no sun':>10}{'sun %':>8}")
+    for alt in [5, 4, 3, 2, 1, 0, -1, -2, -3, -4, -5, -6, -7, -8, -9, -10, -11, -12, -13, -14, -15, -16, -17,
+                -18, -19, -20, -21, -22, -23, -24]:
+        t = time_for(alt)
+        m = sky.SkyModel(lat, lon, el, t)
+        parts = m.radiance_components(ZENITH)
+        tot = sum(parts.values())[0].astype(np.float64)
+        sun = parts.get("sun", np.zeros((1, 40)))[0]
+        Y = float(tot @ YBAR)
+        share = float((sun @ YBAR) / Y)
+        rows.append((m.sun_altitude_deg, t, m.moon_altitude_deg, V(tot), B(tot), Y, V(tot - sun), share))
+        print(f"{rows[-1][0]:8.2f}{t:>22}{rows[-1][2]:9.1f}{rows[-1][3]:8.2f}{rows[-1][4]:8.2f}{Y:11.3e}"
+              f"{rows[-1][6]:10.2f}{100 * share:8.2f}")
+    r18 = [r for r in rows if abs(r[0] + 18) < 0.05][0]
+    print(f"at -18 deg: V {r18[3]:.3f}, without the Sun {r18[6]:.3f}: twilight adds {r18[6] - r18[3]:.3f} mag "
+          f"({100 * r18[7]:.2f} % of the luminance)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv = out_dir / "twilight_zenith.csv"
+    csv.write_text("sun_altitude_deg,time_utc,moon_altitude_deg,V_mag_arcsec2,B_mag_arcsec2,Y_cd_m2,V_without_sun,"
+                   "sun_share\n" + "".join(f"{r[0]:.3f},{r[1]},{r[2]:.2f},{r[3]:.4f},{r[4]:.4f},{r[5]:.5e},{r[6]:.4f},"
+                                           f"{r[7]:.5f}\n" for r in rows), encoding="utf-8")
+    png = out_dir / "twilight_zenith.png"
+    plot_twilight(rows, png)
+    print(f"wrote {csv} and {png}")
+
+
+def plot_twilight(rows, path):
+    """A small line plot with OpenCV (no plotting library in the project)."""
+    import cv2
+
+    W, H, ml, mr, mt, mb = 900, 560, 80, 30, 40, 60
+    img = np.full((H, W, 3), 255, np.uint8)
+    x0, x1 = 5.0, -24.0
+    y0, y1 = 4.0, 24.0                                     # mag/arcsec², brighter at the top
+
+    def px(sx, sy):
+        return (int(ml + (sx - x0) / (x1 - x0) * (W - ml - mr)), int(mt + (sy - y0) / (y1 - y0) * (H - mt - mb)))
+
+    for xv in range(5, -25, -5):
+        cv2.line(img, px(xv, y0), px(xv, y1), (225, 225, 225), 1)
+        cv2.putText(img, f"{xv}", (px(xv, y1)[0] - 12, H - mb + 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
+    for yv in range(4, 25, 2):
+        cv2.line(img, px(x0, yv), px(x1, yv), (225, 225, 225), 1)
+        cv2.putText(img, f"{yv}", (ml - 35, px(x0, yv)[1] + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
+    for xv, col in ((-6, (0, 150, 0)), (-12, (0, 150, 0)), (-18, (0, 0, 200))):
+        cv2.line(img, px(xv, y0), px(xv, y1), col, 1)
+    cv2.rectangle(img, px(x0, y0), px(x1, y1), (0, 0, 0), 1)
+    for idx, col, name in ((3, (0, 120, 0), "V"), (4, (0, 140, 255), "B"), (6, (120, 120, 120), "V without the Sun")):
+        pts = np.array([px(r[0], r[idx]) for r in rows], np.int32)
+        cv2.polylines(img, [pts], False, col, 2, cv2.LINE_AA)
+    cv2.putText(img, "zenith sky brightness (mag/arcsec^2) vs Sun altitude (deg), La Palma 2400 m",
+                (ml, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, "green: V   orange: B   grey: V without the Sun   red line: -18 deg", (ml, H - 12),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
+
+
+def what_if():
+    section("6. What-if: airglow continuum recalibrated for the full sky model (no file changed)")
+    keep = (emission.AIRGLOW_CONTINUUM_R_PER_A, emission.AIRGLOW_CONTINUUM_SLOPE)
+    try:
+        for c, p in ((0.53, 0.0), (0.53, 1.0), (0.4, 1.0), (0.266, 1.0)):
+            emission.AIRGLOW_CONTINUUM_R_PER_A = (c, c * 1.6)
+            emission.AIRGLOW_CONTINUUM_SLOPE = p
+            emission._layers.cache_clear()
+            m = sky.SkyModel(*LA_PALMA, DARK_TIME)
+            parts = m.radiance_components(ZENITH)
+            tot = sum(parts.values())[0]
+            ratio = band_average(parts["airglow"][0], "V") / band_average(parts["zodiacal"][0], "V")
+            print(f"continuum {c:.3f} R/A at 550 nm, slope p = {p:.0f}: V {V(tot):.2f}, B {B(tot):.2f}, "
+                  f"B-V {B(tot) - V(tot):.2f}, airglow : zodiacal {ratio:.2f}")
+    finally:
+        emission.AIRGLOW_CONTINUUM_R_PER_A, emission.AIRGLOW_CONTINUUM_SLOPE = keep
+        emission._layers.cache_clear()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out_dir", type=pathlib.Path)
+    ap.add_argument("--no-scan", action="store_true", help="skip the 2019-2020 dark-time scan")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    atm = sky.get_atmosphere(0.1)
+    atm.precompute()
+    print(f"atmosphere tables: {'loaded' if atm.loaded_from_cache else 'computed'} in {atm.precompute_seconds:.1f} s "
+          f"({atm.cache_path()})")
+    dark_sky(not args.no_scan)
+    moonlit()
+    extinction()
+    illuminance()
+    twilight(args.out_dir)
+    what_if()
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

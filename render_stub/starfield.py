@@ -1,0 +1,576 @@
+"""All-sky images: the diffuse sky plus the star / planet / Moon / Sun image layer (paper §2.2, §2.6).
+
+Jensen et al. 2001 do not ray-trace the stars: "a separate star image is generated. In addition a
+spectral alpha image is generated [that] records for every pixel the visibility of the background
+... The star image is multiplied with the alpha image and added to the rendered image". This module
+renders that for a whole sky, with the diffuse sky of :class:`render_stub.sky.SkyModel`:
+
+- **Projections.** ``"fisheye"``: equidistant, N × N, zenith at the centre, the horizon on the
+  inscribed circle, north up and east *left* (the sky as seen lying on your back, head to the
+  north); pixels outside the circle are 0 with T = 0. ``"equirect"``: 2N × N, azimuth across (north
+  at the left edge, then east, south at the centre, west), altitude up (+90° at the top row, −90° at
+  the bottom; the lower half is the ground).
+- **Point sources** (stars to V = 8, planets): spectral irradiance outside the atmosphere × the
+  spectral transmittance (atmosphere × clouds) along their direction, converted to XYZV and splatted
+  bilinearly onto the four nearest pixel centres, each share divided by its pixel's solid angle: the
+  image's Σ L·Ω is the source's illuminance exactly (energy conserving; shares that would land
+  outside the fisheye circle are given to the neighbours inside).
+- **Disks.** The Moon: :func:`render_stub.moon.render_moon_disk` (phase, librations, the axis
+  turned for a zenith-up view, earthshine) × the transmittance toward the Moon, resampled into the
+  projection by supersampling each pixel near the Moon (gnomonic tangent-plane coordinates around
+  the Moon's direction), then scaled so that the image carries the disk image's flux exactly (at
+  512 px a full sky gives the Moon about 1.5 pixels). The Sun: a uniform disk of radius 959.63″ at
+  1 au (# NOTE: no limb darkening) with the transmitted solar irradiance, the same way.
+- **T channel**: the photopic (ȳ-weighted) mean of the spectral transmittance to space of each
+  pixel's central ray.
+
+:func:`render_sky` returns the XYZV image (X, Y, Z in cd/m², V in scotopic cd/m²), T, a JSON-able
+report (zenith photometry, horizontal illuminance per component, extinction, inputs) and the EXR
+header attributes; :func:`render_sky_to_file` writes them (what ``nightpipe sky`` calls).
+
+References
+----------
+- Jensen, H. W., et al. (2001). A physically-based night sky model. SIGGRAPH 2001, §2.2, §2.6.
+- Bessell, M. S. (1990). UBVRI passbands. PASP 102, 1181 (synthetic B, V of the report).
+- Auwers, A. (1891), as used by the IAU: solar semi-diameter 959.63″ at 1 au (the Astronomical
+  Almanac's value, adopted by IAU 2015 Resolution B3 as the nominal radius's angular size).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import spectra
+from . import moon as moon_mod
+from .sky import SkyModel, parse_components
+
+__all__ = [
+    "PROJECTIONS",
+    "SUN_SEMIDIAMETER_ARCSEC_1AU",
+    "image_shape",
+    "pixel_directions",
+    "pixel_to_direction",
+    "direction_to_pixel",
+    "pixel_solid_angle",
+    "pinhole_equivalent_fov_deg",
+    "splat_points",
+    "render_sky",
+    "render_sky_to_file",
+]
+
+#: The projections :func:`render_sky` knows.
+PROJECTIONS = ("fisheye", "equirect")
+#: Angular semi-diameter of the Sun at 1 au, arcseconds (Auwers 1891; the Astronomical Almanac).
+SUN_SEMIDIAMETER_ARCSEC_1AU = 959.63
+#: Photopic weights ȳ(λ)Δλ for the T channel.
+_YBAR = spectra.xyzv_weights()[:, 1] / spectra.xyzv_weights()[:, 1].sum()
+
+
+# ----------------------------------------------------------------------------------------------
+# Projections
+
+
+def _check_projection(projection: str) -> str:
+    if projection not in PROJECTIONS:
+        raise ValueError(f"unknown projection {projection!r}; valid: {', '.join(PROJECTIONS)}")
+    return projection
+
+
+def image_shape(projection: str, size_px: int) -> tuple[int, int]:
+    """(height, width): N × N for ``"fisheye"``, N × 2N for ``"equirect"``."""
+    _check_projection(projection)
+    n = int(size_px)
+    return (n, n) if projection == "fisheye" else (n, 2 * n)
+
+
+def pixel_to_direction(projection: str, size_px: int, x, y) -> tuple[np.ndarray, np.ndarray]:
+    """ENU unit directions of continuous image positions (x right, y down, pixel (i, j) centred at
+    (i + 0.5, j + 0.5)); returns (dirs (..., 3), valid (...)). Fisheye positions outside the horizon
+    circle are invalid (their direction is clamped to the horizon)."""
+    _check_projection(projection)
+    n = float(size_px)
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if projection == "fisheye":
+        u = (x - 0.5 * n) / (0.5 * n)
+        v = (0.5 * n - y) / (0.5 * n)
+        r = np.hypot(u, v)
+        valid = r <= 1.0
+        zeta = np.minimum(r, 1.0) * (0.5 * np.pi)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cu = np.where(r > 0, u / r, 0.0)
+            cv = np.where(r > 0, v / r, 1.0)
+        s = np.sin(zeta)
+        d = np.stack([-cu * s, cv * s, np.cos(zeta)], -1)          # east = −u (east left), north = v
+        return d, valid
+    az = x / (2.0 * n) * 2.0 * np.pi
+    alt = 0.5 * np.pi - y / n * np.pi
+    ca = np.cos(alt)
+    d = np.stack([ca * np.sin(az), ca * np.cos(az), np.sin(alt)], -1)
+    return d, np.ones(d.shape[:-1], dtype=bool)
+
+
+def direction_to_pixel(projection: str, size_px: int, dirs) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous image positions (x, y) of ENU directions (inverse of :func:`pixel_to_direction`)."""
+    _check_projection(projection)
+    d = np.asarray(dirs, dtype=np.float64)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    n = float(size_px)
+    e, no, up = d[..., 0], d[..., 1], d[..., 2]
+    if projection == "fisheye":
+        zeta = np.arccos(np.clip(up, -1.0, 1.0))
+        rho = np.hypot(e, no)
+        r = zeta / (0.5 * np.pi)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cu = np.where(rho > 0, -e / rho, 0.0)
+            cv = np.where(rho > 0, no / rho, 0.0)
+        return 0.5 * n + cu * r * 0.5 * n, 0.5 * n - cv * r * 0.5 * n
+    az = np.mod(np.arctan2(e, no), 2.0 * np.pi)
+    alt = np.arctan2(up, np.hypot(e, no))
+    return az / (2.0 * np.pi) * 2.0 * n, (0.5 * np.pi - alt) / np.pi * n
+
+
+def pixel_solid_angle(projection: str, size_px: int, x, y) -> np.ndarray:
+    """Solid angle (sr) of the pixel centred at (x, y), from the projection's Jacobian at the centre.
+
+    Fisheye (equidistant, ζ = r π/2): dΩ/dA = (π/2) sin ζ / r per unit (u, v) area, pixel area (2/N)²;
+    equirect: cos(alt) Δaz Δalt. 0 outside the fisheye circle.
+    """
+    _check_projection(projection)
+    n = float(size_px)
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if projection == "fisheye":
+        u = (x - 0.5 * n) / (0.5 * n)
+        v = (0.5 * n - y) / (0.5 * n)
+        r = np.hypot(u, v)
+        zeta = r * 0.5 * np.pi
+        with np.errstate(invalid="ignore", divide="ignore"):
+            jac = np.where(r > 1e-12, 0.5 * np.pi * np.sin(zeta) / r, (0.5 * np.pi) ** 2)
+        return np.where(r <= 1.0, jac * (2.0 / n) ** 2, 0.0)
+    alt = 0.5 * np.pi - y / n * np.pi
+    return np.cos(alt) * (np.pi / n) * (np.pi / n)
+
+
+def pinhole_equivalent_fov_deg(projection: str) -> float:
+    """Field of view of the pinhole image with the same pixels per degree at its centre.
+
+    The grade sizes its blur and glare with pixels per degree computed for a pinhole camera,
+    ``(W/2) / tan(fov/2) · π/180`` (:func:`nightpipe.stages._common.pixels_per_degree`, which only
+    accepts fov < 180°). An equidistant fisheye of width W has W/180 pixels per degree everywhere
+    (radially), i.e. the pinhole value for tan(fov/2) = π/2: fov = 2 atan(π/2) = 115.0°; an equirect
+    image of width W = 2N has W/360: fov = 2 atan(π) = 144.7°. Pass this as ``fov_deg`` when grading
+    (the file's ``nightpipe:fov`` stays the true 180° or 360°).
+    """
+    _check_projection(projection)
+    return math.degrees(2.0 * math.atan(math.pi / 2.0 if projection == "fisheye" else math.pi))
+
+
+def pixel_directions(projection: str, size_px: int):
+    """Per-pixel central directions (H, W, 3), validity (H, W) and solid angles (H, W) sr."""
+    h, w = image_shape(projection, size_px)
+    yy, xx = np.meshgrid(np.arange(h) + 0.5, np.arange(w) + 0.5, indexing="ij")
+    d, valid = pixel_to_direction(projection, size_px, xx, yy)
+    omega = pixel_solid_angle(projection, size_px, xx, yy)
+    return d, valid, np.where(valid, omega, 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Point sources
+
+
+def splat_points(image: np.ndarray, omega: np.ndarray, valid: np.ndarray, projection: str, size_px: int,
+                 dirs: np.ndarray, values: np.ndarray) -> None:
+    """Add point sources to ``image`` (H, W, C) in place: bilinear, energy-conserving splat.
+
+    Parameters
+    ----------
+    image : ndarray, (H, W, C)
+        Radiance image (e.g. XYZV in cd/m²) to add to.
+    omega, valid : ndarray, (H, W)
+        Pixel solid angles (sr) and validity (:func:`pixel_directions`).
+    dirs : ndarray, (n, 3)
+        Directions of the sources (ENU).
+    values : ndarray, (n, C)
+        Their irradiance (e.g. XYZV in lux) at the observer.
+
+    Notes
+    -----
+    Each source's value is shared among the four pixel centres around its position with bilinear
+    weights, the weights of invalid pixels (outside the fisheye circle) are given to the valid ones,
+    and each share is divided by its pixel's solid angle, so Σ image·Ω increases by exactly Σ values.
+    Equirect wraps in azimuth. Sources with no valid neighbour are dropped.
+    """
+    h, w, c = image.shape
+    if len(dirs) == 0:
+        return
+    x, y = direction_to_pixel(projection, size_px, dirs)
+    fx = x - 0.5
+    fy = y - 0.5
+    ix = np.floor(fx).astype(np.int64)
+    iy = np.floor(fy).astype(np.int64)
+    ax = fx - ix
+    ay = fy - iy
+    cols = np.stack([ix, ix + 1, ix, ix + 1], 1)
+    rows = np.stack([iy, iy, iy + 1, iy + 1], 1)
+    wts = np.stack([(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay], 1)
+    if projection == "equirect":
+        cols = np.mod(cols, w)
+        rows = np.clip(rows, 0, h - 1)
+    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    rc = np.clip(rows, 0, h - 1)
+    cc = np.clip(cols, 0, w - 1)
+    ok = inside & valid[rc, cc] & (omega[rc, cc] > 0)
+    wts = np.where(ok, wts, 0.0)
+    tot = wts.sum(axis=1, keepdims=True)
+    keep = tot[:, 0] > 0
+    wts = np.where(keep[:, None], wts / np.where(tot > 0, tot, 1.0), 0.0)
+    flat = (rc * w + cc).ravel()
+    share = wts.ravel() / np.where(omega[rc, cc].ravel() > 0, omega[rc, cc].ravel(), 1.0)
+    vals = np.repeat(np.asarray(values, dtype=np.float64), 4, axis=0)
+    img = image.reshape(h * w, c)
+    for k in range(c):
+        img[:, k] += np.bincount(flat, weights=vals[:, k] * share, minlength=h * w).astype(image.dtype)
+
+
+# ----------------------------------------------------------------------------------------------
+# Disks (Moon, Sun)
+
+
+def _disk_frame(center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sky-plane axes at a direction: 'up' toward the zenith, 'right' = center × up (as seen facing it)."""
+    z = np.array([0.0, 0.0, 1.0])
+    up = z - (z @ center) * center
+    if np.linalg.norm(up) < 1e-9:                          # at the zenith: take north as up
+        up = np.array([0.0, 1.0, 0.0]) - center[1] * center
+    up /= np.linalg.norm(up)
+    right = np.cross(center, up)
+    return up, right
+
+
+def _splat_disk(image, omega, valid, dirs, projection, size_px, center, radius_rad, sampler, flux_xyzv,
+                pixel_angle_rad) -> float:
+    """Resample a disk (tangent-plane radiance ``sampler(u, v) -> (m, C)``) into the image, in place.
+
+    The pixels whose centre lies within radius + 2√2 pixels of ``center`` are supersampled (s × s,
+    s chosen so that sub-samples are ≤ radius / 8 apart, 4 ≤ s ≤ 64; the sub-samples are weighted by
+    the projection's Jacobian, i.e. their solid angle), and the result is scaled so that
+    Σ L Ω equals ``flux_xyzv`` (its luminance channel). Returns the scale factor applied (1 = exact
+    resampling; 0 when no pixel was reached).
+    """
+    h, w, c = image.shape
+    center = center / np.linalg.norm(center)
+    up, right = _disk_frame(center)
+    reach = radius_rad + 2.0 * math.sqrt(2.0) * pixel_angle_rad
+    near = (dirs.reshape(-1, 3) @ center >= math.cos(reach)) & valid.ravel()
+    flat = np.flatnonzero(near)
+    if flat.size == 0:
+        return 0.0
+    YY, XX = np.divmod(flat, w)
+    s = int(np.clip(math.ceil(8.0 * pixel_angle_rad / max(radius_rad, 1e-9)), 4, 64))
+    off = (np.arange(s) + 0.5) / s
+    ox, oy = np.meshgrid(off, off)
+    sx = XX[:, None] + ox.ravel()[None, :]
+    sy = YY[:, None] + oy.ravel()[None, :]
+    ds, ok = pixel_to_direction(projection, size_px, sx, sy)
+    dm = ds @ center
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dm > 0, (ds @ right) / dm, 1e9)
+        v = np.where(dm > 0, (ds @ up) / dm, 1e9)
+    vals = sampler(u.ravel(), v.ravel()).reshape(u.shape + (c,))
+    # solid-angle-weighted mean over the pixel (the Jacobian varies inside pixels near the poles)
+    jac = pixel_solid_angle(projection, size_px, sx, sy) * ok
+    jsum = jac.sum(axis=1, keepdims=True)
+    L = (vals * jac[..., None]).sum(axis=1) / np.where(jsum > 0, jsum, 1.0)   # (m, C)
+    om = omega[YY, XX]
+    got = float((L[:, 1] * om).sum())
+    scale = float(flux_xyzv[1]) / got if got > 0 else 0.0
+    np.add.at(image, (YY, XX), (L * scale).astype(image.dtype))
+    return scale
+
+
+def _moon_layer(model: SkyModel, image, omega, valid, dirs, projection, size_px, pixel_angle) -> dict:
+    g = model.moon_geometry
+    rad = math.asin(moon_mod.MOON_RADIUS_KM / float(g.distance_km))
+    T = model.transmittance(model.moon_enu[None])[0].astype(np.float64)
+    if float(T @ _YBAR) <= 0.0:
+        return {"drawn": False}
+    diameter_px = 2.0 * rad / pixel_angle
+    n_disk = int(np.clip(8 * math.ceil(diameter_px), 64, 512))
+    fov = math.degrees(2.0 * rad) * 1.05
+    disk = moon_mod.render_moon_disk(n_disk, **model.moon_photometry_kwargs(),
+                                     axis_angle_deg=model.moon_axis_angle_zenith_up_deg, fov_deg=fov,
+                                     earthshine=True)
+    xyzv = spectra.spectrum_to_xyzv(disk * T.astype(np.float32))           # (n, n, 4)
+    flux = (xyzv * moon_mod.pixel_solid_angle_sr(n_disk, fov)[..., None]).sum(axis=(0, 1))
+    hw = math.tan(math.radians(fov) / 2.0)
+
+    def sampler(u, v):
+        col = (u / hw + 1.0) * 0.5 * n_disk - 0.5
+        row = (1.0 - v / hw) * 0.5 * n_disk - 0.5
+        c0 = np.floor(col).astype(np.int64)
+        r0 = np.floor(row).astype(np.int64)
+        fc = (col - c0)[:, None]
+        fr = (row - r0)[:, None]
+        out = np.zeros((u.size, 4))
+        for dr, dc, wgt in ((0, 0, (1 - fr) * (1 - fc)), (0, 1, (1 - fr) * fc), (1, 0, fr * (1 - fc)),
+                            (1, 1, fr * fc)):
+            rr, cc = r0 + dr, c0 + dc
+            ok = (rr >= 0) & (rr < n_disk) & (cc >= 0) & (cc < n_disk)
+            out[ok] += wgt[ok] * xyzv[rr[ok], cc[ok]]
+        return out
+
+    scale = _splat_disk(image, omega, valid, dirs, projection, size_px, model.moon_enu, rad, sampler, flux,
+                        pixel_angle)
+    return {"drawn": True, "diameter_px": diameter_px, "disk_render_px": n_disk,
+            "flux_scale": scale, "illuminance_normal_lux": float(flux[1])}
+
+
+def _sun_layer(model: SkyModel, image, omega, valid, dirs, projection, size_px, pixel_angle) -> dict:
+    rad = math.radians(SUN_SEMIDIAMETER_ARCSEC_1AU / 3600.0) / (model.sun_distance_km / moon_mod.AU_KM)
+    T = model.transmittance(model.sun_enu[None])[0].astype(np.float64)
+    flux = spectra.spectrum_to_xyzv(model.sun_irradiance * T)
+    if flux[1] <= 0.0:
+        return {"drawn": False}
+    omega_sun = 2.0 * math.pi * (1.0 - math.cos(rad))
+    L0 = flux / omega_sun
+    t2 = math.tan(rad) ** 2
+
+    def sampler(u, v):
+        inside = (u * u + v * v) <= t2
+        return inside[:, None] * L0[None, :]
+
+    scale = _splat_disk(image, omega, valid, dirs, projection, size_px, model.sun_enu, rad, sampler, flux,
+                        pixel_angle)
+    return {"drawn": True, "diameter_px": 2.0 * rad / pixel_angle, "flux_scale": scale}
+
+
+# ----------------------------------------------------------------------------------------------
+# Rendering
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def render_sky(lat_deg: float, lon_deg: float, time_iso: str, *, elevation_m: float = 0.0,
+               projection: str = "fisheye", size_px: int = 512, components="all", clouds=None,
+               solar_activity="min", progress=None, atmosphere=None, ground_albedo=None, threads: int | None = None):
+    """Render an all-sky XYZV image with the transmittance channel, and report its figures.
+
+    Parameters
+    ----------
+    lat_deg, lon_deg : float
+        Observer: geodetic latitude (north +), longitude (east +), degrees.
+    time_iso : str
+        UTC instant (ISO 8601).
+    elevation_m : float
+        Observer's height above sea level (the atmosphere's ground sphere), m.
+    projection : {"fisheye", "equirect"}
+        See the module notes; fisheye N × N, equirect 2N × N.
+    size_px : int
+        N (16 … 8192).
+    components : str or iterable
+        :func:`render_stub.sky.parse_components` (``"all"``, ``"moon,stars"``, ``"all,-clouds"``).
+    clouds : str, CloudLayer or None
+        ``KEY=VALUE,...`` (:func:`render_stub.clouds.parse_cloud_spec`) or a layer.
+    solar_activity : {"min", "mean", "max"} or float in [0, 1]
+    progress : callable, optional
+        ``progress(fraction, message)``.
+    atmosphere, ground_albedo :
+        Passed to :class:`render_stub.sky.SkyModel`.
+    threads : int, optional
+        Worker threads for the sky (default: up to 2, the CPUs available).
+
+    Returns
+    -------
+    xyzv : ndarray, (H, W, 4) float32
+        X, Y, Z in cd/m², V in scotopic cd/m²: diffuse sky + stars + planets + the Moon's and the Sun's
+        disks, all through the transmittance.
+    T : ndarray, (H, W) float32
+        Photopic-weighted transmittance to space of each pixel's central ray (0 for the ground and
+        outside the fisheye circle).
+    report : dict
+        JSON-able: ``inputs`` (place, time, components, solar activity, clouds, projection, size),
+        ``zenith`` (``luminance_cd_m2``, ``scotopic_cd_m2``, ``v_mag_arcsec2``, ``b_mag_arcsec2``,
+        ``photometry``: the synthetic-photometry source), ``horizontal_illuminance_lux`` (``total``,
+        ``direct``, ``sky`` and one key per light component), ``zenith_extinction_v_mag``, ``sun``,
+        ``moon``, ``planets``, ``stars_drawn``, ``timings_s``.
+    attributes : dict
+        EXR header attributes (``nightpipe:units`` = ``cd/m^2``, ``nightpipe:fov``, place, time,
+        components, Moon phase and illuminance, version, projection).
+    """
+    t_start = time.perf_counter()
+    report_progress = progress or (lambda f, m: None)
+    _check_projection(projection)
+    n = int(size_px)
+    if not 16 <= n <= 8192:
+        raise ValueError(f"size_px must be in [16, 8192], got {size_px!r}")
+    comps = parse_components(components)
+    clouds_spec = clouds if isinstance(clouds, str) or clouds is None else repr(clouds)
+    model = SkyModel(lat_deg, lon_deg, elevation_m, time_iso, components=comps, clouds=clouds,
+                     solar_activity=solar_activity, ground_albedo=ground_albedo, atmosphere=atmosphere)
+    timings = {}
+    report_progress(0.0, "atmosphere tables")
+    t0 = time.perf_counter()
+    model._warm()
+    timings["setup"] = time.perf_counter() - t0
+
+    # --- diffuse sky
+    t0 = time.perf_counter()
+    dirs, valid, omega = pixel_directions(projection, n)
+    H, W = valid.shape
+    idx = np.flatnonzero(valid.ravel())
+    nthreads = threads if threads is not None else max(1, min(2, os.cpu_count() or 1))
+    L, Ts = model.evaluate(dirs.reshape(-1, 3)[idx], threads=nthreads,
+                           progress=lambda f, m: report_progress(0.05 + 0.8 * f, m))
+    xyzv = np.zeros((H * W, 4), dtype=np.float32)
+    w = spectra.xyzv_weights().astype(np.float32)
+    xyzv[idx] = L @ w
+    Tchan = np.zeros(H * W, dtype=np.float32)
+    Tchan[idx] = Ts @ _YBAR.astype(np.float32)
+    del L, Ts
+    xyzv = xyzv.reshape(H, W, 4)
+    Tchan = Tchan.reshape(H, W)
+    timings["sky"] = time.perf_counter() - t0
+
+    # --- point sources
+    report_progress(0.87, "stars and planets")
+    t0 = time.perf_counter()
+    ps = model.point_sources()
+    pixel_angle = (math.pi / 2) / (n / 2) if projection == "fisheye" else math.pi / n
+    stars_drawn = 0
+    planets_report = {}
+    if len(ps):
+        up = ps.enu[:, 2] > model.horizon_mu
+        if projection == "fisheye":
+            up &= ps.enu[:, 2] >= 0.0
+        d = ps.enu[up]
+        T = model.transmittance(d).astype(np.float64)
+        vals = spectra.spectrum_to_xyzv(ps.irradiance[up] * T)
+        vis = vals[:, 1] > 0
+        splat_points(xyzv, omega, valid, projection, n, d[vis], vals[vis])
+        stars_drawn = int(np.count_nonzero(vis & (ps.kind[up] == "star")))
+        for i in np.flatnonzero(ps.kind == "planet"):
+            alt = math.degrees(math.asin(float(np.clip(ps.enu[i, 2], -1, 1))))
+            planets_report[ps.names[i]] = {"altitude_deg": alt, "magnitude_v": float(ps.vmag[i])}
+    timings["points"] = time.perf_counter() - t0
+
+    # --- disks
+    t0 = time.perf_counter()
+    moon_info = {"drawn": False}
+    sun_info = {"drawn": False}
+    if "moon" in comps and model.moon_altitude_deg > -1.0:
+        moon_info = _moon_layer(model, xyzv, omega, valid, dirs, projection, n, pixel_angle)
+    if "sun" in comps and model.sun_altitude_deg > -1.0:
+        sun_info = _sun_layer(model, xyzv, omega, valid, dirs, projection, n, pixel_angle)
+    timings["disks"] = time.perf_counter() - t0
+
+    # --- figures
+    report_progress(0.95, "figures")
+    t0 = time.perf_counter()
+    zen = model.zenith_photometry()
+    lux = model.horizontal_illuminance_lux()
+    timings["figures"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    g = model.moon_geometry
+    desc = model.describe()
+    moon_report = dict(desc["moon"])
+    moon_report.update({"disk": moon_info, "horizontal_illuminance_lux": lux.get("moon", 0.0)})
+    sun_report = dict(desc["sun"])
+    sun_report.update({"disk": sun_info, "horizontal_illuminance_lux": lux.get("sun", 0.0)})
+    report = {
+        "inputs": {
+            "latitude_deg": float(lat_deg), "longitude_deg": float(lon_deg), "elevation_m": float(elevation_m),
+            "time_utc": model.time_utc, "components": list(comps),
+            "solar_activity": solar_activity if isinstance(solar_activity, str) else float(solar_activity),
+            "clouds": clouds_spec, "projection": projection, "size_px": n,
+            "ground_albedo": model.ground_albedo,
+        },
+        "zenith": {
+            "luminance_cd_m2": zen["luminance_cd_m2"], "scotopic_cd_m2": zen["scotopic_cd_m2"],
+            "v_mag_arcsec2": _finite_or_none(zen["v_mag_arcsec2"]),
+            "b_mag_arcsec2": _finite_or_none(zen["b_mag_arcsec2"]),
+            "photometry": "synthetic Johnson B, V: Bessell 1990 (PASP 102, 1181) passbands, Bessell, "
+                          "Castelli & Plez 1998 zero points (render_stub.atmosphere.synthetic_mag_arcsec2); "
+                          "diffuse sky only (no stars)",
+        },
+        "horizontal_illuminance_lux": lux,
+        "zenith_extinction_v_mag": model.zenith_extinction_v_mag(),
+        "sun": sun_report,
+        "moon": moon_report,
+        "planets": planets_report,
+        "stars_drawn": stars_drawn,
+        "timings_s": timings,
+    }
+    try:
+        from nightpipe import __version__ as version
+    except ImportError:  # pragma: no cover - render_stub used alone
+        version = "unknown"
+    attributes = {
+        "nightpipe:units": "cd/m^2",
+        "nightpipe:fov": 180.0 if projection == "fisheye" else 360.0,
+        "nightpipe:projection": projection,
+        "nightpipe:latitude": float(lat_deg),
+        "nightpipe:longitude": float(lon_deg),
+        "nightpipe:elevation": float(elevation_m),
+        "nightpipe:utc": model.time_utc,
+        "nightpipe:components": ",".join(comps),
+        "nightpipe:solar_activity": str(solar_activity),
+        "nightpipe:clouds": clouds_spec or "none",
+        "nightpipe:moon_phase_angle": float(g.phase_angle_deg),
+        "nightpipe:moon_altitude": float(g.altitude_deg),
+        "nightpipe:moon_illuminance": float(lux.get("moon", 0.0)),
+        "nightpipe:zenith_v_mag_arcsec2": float(zen["v_mag_arcsec2"]) if math.isfinite(zen["v_mag_arcsec2"]) else -1.0,
+        "nightpipe:scene": "all-sky (render_stub.sky + render_stub.starfield)",
+        "nightpipe:version": version,
+    }
+    report_progress(1.0, "done")
+    return xyzv, Tchan, report, attributes
+
+
+def render_sky_to_file(out_path, lat_deg: float, lon_deg: float, time_iso: str, *, report_path=None,
+                       force: bool = False, **kwargs) -> dict:
+    """Render with :func:`render_sky` and write an XYZV EXR with a ``T`` channel (and the report).
+
+    Parameters
+    ----------
+    out_path : path-like
+        The ``.exr`` to write (float32 channels X, Y, Z, V, T; atomic; refuses to overwrite an
+        existing file unless ``force``).
+    report_path : path-like, optional
+        Where to write the report as JSON.
+    **kwargs
+        The keyword arguments of :func:`render_sky`.
+
+    Returns
+    -------
+    dict
+        The report (with ``output`` and ``report`` paths added).
+    """
+    from nightpipe import io as np_io
+
+    out_path = os.fspath(out_path)
+    if not force and os.path.exists(out_path):
+        raise FileExistsError(f"{out_path} exists; pass force=True to overwrite")
+    if report_path is not None and not force and os.path.exists(report_path):
+        raise FileExistsError(f"{report_path} exists; pass force=True to overwrite")
+    xyzv, T, report, attrs = render_sky(lat_deg, lon_deg, time_iso, **kwargs)
+    channels = {"X": xyzv[..., 0], "Y": xyzv[..., 1], "Z": xyzv[..., 2], "V": xyzv[..., 3], "T": T}
+    np_io.write_exr(out_path, channels, attributes=attrs, force=force)
+    report["output"] = out_path
+    if report_path is not None:
+        rp = Path(report_path)
+        rp.parent.mkdir(parents=True, exist_ok=True)
+        tmp = rp.with_name(rp.name + ".tmp")
+        tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        os.replace(tmp, rp)
+        report["report"] = str(rp)
+    return report
