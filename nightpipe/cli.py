@@ -409,7 +409,7 @@ def demo(out_dir, size, sky_size, no_sky, time_iso):
         rep = starfield.render_sky_to_file(
             exr, DEMO_SITE["lat"], DEMO_SITE["lon"], time_iso, elevation_m=DEMO_SITE["elevation"],
             size_px=sky_size, report_path=out / "sky_tonight.json", force=True,
-            progress=lambda msg, *_: _info(str(msg)))
+            progress=lambda f, m="": _info(f"sky {100 * float(f):3.0f} %  {m}"))
         grade_file(exr, png, force=True)
         z = rep.get("zenith", {})
         _info(f"tonight's zenith: V = {z.get('v_mag_arcsec2', float('nan')):.2f} mag/arcsec²; "
@@ -584,9 +584,9 @@ def sky(lat, lon, elevation, time_iso, projection, size, components, clouds, sol
     if not force and Path(output).exists():
         raise click.ClickException(f"{output} exists; use --force to overwrite")
 
-    def progress(msg, *_):
+    def progress(fraction, message=""):
         if not quiet:
-            _info(str(msg))
+            _info(f"sky {100 * float(fraction):3.0f} %  {message}")
 
     kw = dict(elevation_m=elevation, projection=projection, size_px=size, components=components,
               clouds=clouds, solar_activity=solar_activity, progress=progress)

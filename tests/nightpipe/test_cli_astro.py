@@ -70,3 +70,21 @@ def test_moon_exr_illuminance_matches_ephemeris(tmp_path, capsys):
     assert E_lux == pytest.approx(ref, rel=0.03)
     code, _, err = run(["moon", *args, "--size", "64", "-o", str(tmp_path / "moon.png")], capsys)
     assert code == 0 and (tmp_path / "moon.png").exists()
+
+
+def test_sky_command_exr_report_and_errors(tmp_path, capsys):
+    args = ["sky", "--lat", "28.76", "--lon", "-17.89", "--elevation", "2400", "--time", "2020-05-18T01:30:00Z",
+            "--size", "64", "-q"]
+    code, _, err = run([*args, "-o", str(tmp_path / "sky.exr"), "--report", str(tmp_path / "r.json")], capsys)
+    assert code == 0, err
+    img = io.read_image(str(tmp_path / "sky.exr"))
+    assert "T" in img.extra and img.attributes["nightpipe:projection"] == "fisheye"
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert {"zenith", "horizontal_illuminance_lux", "zenith_extinction_v_mag", "inputs"} <= set(rep)
+    assert 21.7 <= rep["zenith"]["v_mag_arcsec2"] <= 22.1          # La Palma dark sky, Benn & Ellison 1998
+    assert rep["horizontal_illuminance_lux"]["total"] == pytest.approx(
+        sum(v for k, v in rep["horizontal_illuminance_lux"].items() if k in ("direct", "sky")), rel=1e-6)
+    code, _, err = run([*args, "--components", "moon,bogus", "-o", str(tmp_path / "x.exr")], capsys)
+    assert code == 1 and "valid names" in err and not (tmp_path / "x.exr").exists()
+    code, _, err = run([*args, "-o", str(tmp_path / "sky.exr")], capsys)
+    assert code == 1 and "--force" in err
