@@ -45,7 +45,10 @@ pictures: $(STAMP_TEST)
 	$(PY) bench/moon_phase_curve.py docs
 	$(PY) examples/ocio_views.py docs
 	$(PY) bench/glare_validation.py --png docs/glare_kernel.png --no-peer --repeat 1
-	$(PY) examples/sky_gallery.py docs
+	$(PY) examples/sky_gallery.py out/sky_gallery
+	cp out/sky_gallery/contact_sheet.png docs/sky_gallery.png
+	$(PY) bench/sky_validation.py out/sky_validation
+	cp out/sky_validation/twilight_zenith.png docs/twilight_zenith.png
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -178,13 +178,13 @@ def moonlit():
     section("2. Moonlit sky vs Krisciunas & Schaefer 1991 (scattered moonlight alone, V mag/arcsec2)")
     print("grid: phase 0/30/60/90, Moon alt 10/30/50/70, target alt 20/45/70/90, separation 20/45/70/95/120 "
           "(geometrically possible combinations); difference = ours - K&S (positive: ours fainter)")
-    cases = [("default atmosphere (aerosol tau 0.0053, g 0.8), sea level", sky.get_atmosphere(0.1), 0.0),
+    cases = [("default atmosphere (aerosol tau 0.04, g 0.7), sea level", sky.get_atmosphere(0.1), 0.0),
              ("default atmosphere, 2400 m", sky.get_atmosphere(0.1), 2400.0),
-             ("aerosol tau(550) 0.04, g 0.7 (continental), sea level", None, 0.0)]
+             ("Bruneton 2017 aerosol (tau 0.0053, g 0.8), sea level", None, 0.0)]
     for label, atm, h in cases:
         if atm is None:
             t0 = time.perf_counter()
-            atm = Atmosphere(aerosol_optical_depth=0.04, mie_asymmetry_g=0.7)
+            atm = Atmosphere(aerosol_optical_depth=5.328e-3, mie_asymmetry_g=0.8)
             atm.precompute()
             label += f" [tables {time.perf_counter() - t0:.1f} s]"
         for src in ("ks", "ours"):
@@ -314,7 +314,7 @@ def plot_twilight(rows, path):
 
 
 def what_if():
-    section("6. What-if: airglow continuum recalibrated for the full sky model (no file changed)")
+    section("6. What-if: the dark sky for other airglow continua (no file changed; the default is 0.40 R/A, slope 1)")
     keep = (emission.AIRGLOW_CONTINUUM_R_PER_A, emission.AIRGLOW_CONTINUUM_SLOPE)
     try:
         for c, p in ((0.53, 0.0), (0.53, 1.0), (0.4, 1.0), (0.266, 1.0)):
