@@ -8,8 +8,11 @@ Prints, for a synthetic 3840×2160 star field (sky 2e-4 cd/m², 3000 stars, one 
   direct result's peak, with and without the exact near kernel around bright points;
 - angular variation: coefficient of variation of the Y kernel on rings at 0.5°, 1°, 2°, with
   flare lines (stellation = 1) and with Spencer's radial PSF only (stellation = 0);
-- 4K timing: first call in the process, with a cold kernel cache, warm, the direct method, and the
-  peer `oiiotool in.exr -o out.exr` on a 4K XYZV half EXR measured in the same run.
+- 4K timing: the first call in a fresh process (imports and the frame's load not counted), with an
+  empty disk cache (the kernel decomposition is built) and with it already on disk (what every
+  ``nightpipe grade`` after the first one does), best of N processes; in-process calls with the
+  kernel rebuilt, warm, psf='auto', the direct method; and the peer `oiiotool in.exr -o out.exr`
+  on a 4K XYZV half EXR measured in the same run.
 
 Usage: python bench/glare_validation.py [--png PATH] [--fov DEG] [--repeat N] [--no-peer]
 
@@ -22,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -99,7 +103,37 @@ def oiiotool_peer(img, repeat):
     return t
 
 
+def child(npy: str, fov: float) -> None:
+    """In a fresh process: the first glare call on the frame in ``npy``, as JSON."""
+    from nightpipe.stages import glare as g
+
+    img = np.load(npy)
+    t0 = time.perf_counter()
+    g.glare(img, fov_deg=fov, psf="scotopic")
+    print(json.dumps({"first_s": time.perf_counter() - t0}))
+
+
+def fresh_process(npy, fov, runs, cache):
+    """Best first-call time over ``runs`` fresh processes; ``cache``: a folder for the disk cache,
+    or None for a new empty one per process."""
+    best = float("inf")
+    for _ in range(runs):
+        folder = cache or tempfile.mkdtemp(prefix="nightpipe-glare-cache-")
+        env = dict(os.environ, NIGHTPIPE_CACHE=str(folder))
+        try:
+            out = subprocess.run([sys.executable, __file__, "--child", npy, str(fov)], env=env,
+                                 check=True, capture_output=True, text=True).stdout
+        finally:
+            if cache is None:
+                shutil.rmtree(folder, ignore_errors=True)
+        best = min(best, json.loads(out.strip().splitlines()[-1])["first_s"])
+    return best
+
+
 def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        child(sys.argv[2], float(sys.argv[3]))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--png", metavar="PATH", help="write a star's glare kernel as a PNG")
     ap.add_argument("--fov", type=float, default=60.0, help="horizontal field of view (deg)")
@@ -117,18 +151,37 @@ def main():
     params = dict(fov_deg=fov, psf="scotopic")
     print(f"4K star field {w}×{h}, fov {fov}°, {ppd:.2f} px/deg, psf scotopic, stellation 1")
 
-    # Warm the libraries (thread pools, FFT plans of other sizes) on a small frame.
-    g.glare(star_field(216, 384, 30), fov_deg=fov, psf="scotopic")
-
     # --- timing ---------------------------------------------------------------------------
-    t_first, fast = timed(lambda: g.glare(img, **params))
+    work = Path(tempfile.mkdtemp(prefix="nightpipe-glare-"))
+    npy = work / "frame.npy"
+    np.save(npy, img)
+    cache = work / "cache"
+    try:
+        t_fresh_empty = fresh_process(str(npy), fov, args.repeat, None)
+        fresh_process(str(npy), fov, 1, cache)  # fills the cache
+        t_fresh_cached = fresh_process(str(npy), fov, args.repeat, cache)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
-    def cold():
-        for cache in (g._kernel_bases, g._kernel_cached, g._split_cached, g._spectra_cached):
-            cache.cache_clear()
-        return g.glare(img, **params)
+    saved_env = os.environ.get(g.CACHE_ENV)
+    os.environ[g.CACHE_ENV] = "off"  # in-process: rebuild the kernel, like an empty disk cache
+    try:
+        # Warm the libraries (thread pools, DFT sizes of other frames) on a small frame.
+        g.glare(star_field(216, 384, 30), fov_deg=fov, psf="scotopic")
+        t_first, fast = timed(lambda: g.glare(img, **params))
 
-    t_cold, _ = timed(cold, args.repeat)
+        def cold():
+            for cache_fn in (g._kernel_bases, g._kernel_cached, g._split_cached,
+                             g._spectra_cached, g._stellation_pattern):
+                cache_fn.cache_clear()
+            return g.glare(img, **params)
+
+        t_cold, _ = timed(cold, args.repeat)
+    finally:
+        if saved_env is None:
+            os.environ.pop(g.CACHE_ENV, None)
+        else:
+            os.environ[g.CACHE_ENV] = saved_env
     t_warm, fast = timed(lambda: g.glare(img, **params), args.repeat + 2)
     t_auto, _ = timed(lambda: g.glare(img, fov_deg=fov), args.repeat)
     t_direct, direct = timed(lambda: g.glare(img, method="direct", **params))
@@ -178,22 +231,29 @@ def main():
 
     # --- timing report --------------------------------------------------------------------
     print(f"\n4K timing (glare stage, {w}×{h}×4 float32, {os.cpu_count()} CPUs)")
-    print(f"  first call in process   : {t_first:.3f} s")
-    print(f"  cold kernel, best of {args.repeat}  : {t_cold:.3f} s")
-    print(f"  warm, best of {args.repeat + 2}         : {t_warm:.3f} s")
-    print(f"  psf='auto', best of {args.repeat}   : {t_auto:.3f} s")
-    print(f"  direct FFT reference    : {t_direct:.3f} s")
+    print(f"  fresh process, empty disk cache (kernel built), best of {args.repeat}: "
+          f"{t_fresh_empty:.3f} s")
+    print(f"  fresh process, kernel on disk (each later grade), best of {args.repeat}: "
+          f"{t_fresh_cached:.3f} s")
+    print(f"  in process, kernel rebuilt, best of {args.repeat}   : {t_cold:.3f} s "
+          f"(first call after a small warm-up frame: {t_first:.3f} s)")
+    print(f"  in process, warm, best of {args.repeat + 2}             : {t_warm:.3f} s")
+    print(f"  psf='auto', best of {args.repeat}                    : {t_auto:.3f} s")
+    print(f"  direct FFT reference                    : {t_direct:.3f} s")
     if t_peer is not None:
         print(f"  peer oiiotool in -o out : {t_peer:.3f} s  (4K XYZV half piz, best of {args.repeat})")
-        print(f"  ratio glare (cold kernel) / oiiotool: {t_cold / t_peer:.2f}; "
-              f"warm: {t_warm / t_peer:.2f}  (budget ≈ 0.4 s ≈ 0.36× oiiotool)")
+        print(f"  ratio glare / oiiotool: fresh process, kernel on disk {t_fresh_cached / t_peer:.2f}; "
+              f"empty cache {t_fresh_empty / t_peer:.2f}; warm {t_warm / t_peer:.2f}  "
+              f"(budget ≈ 0.4 s)")
     print(json.dumps({
         "energy_rel": float(max(e_fast, e_star)),
         "decomposition_max_over_peak": float(max_err),
         "decomposition_rms_over_peak": float(rms_err),
         "decomposition_max_no_near_fix": float(max_plain),
         "ring_cv_1deg": [round(v, 4) for v in cvs[1.0]],
-        "t_first_s": round(t_first, 3), "t_cold_s": round(t_cold, 3), "t_warm_s": round(t_warm, 3),
+        "t_fresh_empty_cache_s": round(t_fresh_empty, 3),
+        "t_fresh_cached_s": round(t_fresh_cached, 3),
+        "t_rebuilt_s": round(t_cold, 3), "t_warm_s": round(t_warm, 3),
         "t_direct_s": round(t_direct, 3),
         "t_oiiotool_s": None if t_peer is None else round(t_peer, 3),
     }))

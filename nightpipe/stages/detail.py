@@ -36,12 +36,13 @@ Two methods (:data:`DETAIL_METHODS`):
 Both scatter: each source pixel spreads its own energy with its own normalised kernel, so the image
 sum is preserved, and X, Y, Z and V are spread by the same kernel (colour and V stay consistent).
 
-The fast blur (:func:`blur_variable_gaussian`) is a stack of Gaussian levels σ_j: each pixel's
-energy is split between the two levels whose variances bracket its own, linearly in variance (the
-mixture has the exact second moment), summed in Horner form (the running sum is blurred by the
-step from each level to the next one down), with the coarse levels on a pyramid (cv2.pyrDown /
-pyrUp, both sum-preserving) to which the energy and its variance are pushed down, in cache-sized
-row strips.
+The fast blur (:func:`blur_variable_gaussian`) is a stack of Gaussian levels σ_j, 2^(1/4) apart:
+each pixel's energy goes to three neighbouring levels with quadratic weights in variance (which
+reproduce σ² and the kernel's fourth moment), the levels below 2.2 px at full resolution on the
+tiles that need them, the others on a pyramid (cv2.pyrDown / pyrUp, both sum-preserving) to which
+the energy of each level below 3.5 px is pushed on its own and the rest with a two-point summary
+of its σ distribution. It matches the brute-force reference within 0.7 % per pixel on the test
+scenes (``bench/detail_validation.py``).
 :func:`blur_variable_gaussian_reference` is the brute-force per-pixel definition, for small images.
 
 Known limit: g comes from the 1 px smoothed luminance, as in the paper, so pixel-scale noise of a
@@ -51,6 +52,7 @@ sharp like an edge; an edge detector at the acuity scale would not have this pro
 
 from __future__ import annotations
 
+import concurrent.futures
 import inspect
 import math
 from dataclasses import dataclass
@@ -118,25 +120,45 @@ LUMINANCE_FLOOR_CD_M2 = 1e-6
 #: so the part of a kernel that reaches the edge is its tail beyond 2.5 σ (0.6 % of its energy in
 #: 1-D).
 EDGE_CLEARANCE_SIGMAS = 2.5
-#: Default ratio of standard deviations between adjacent levels of the fast blur (variance ratio 2).
-LEVEL_RATIO = math.sqrt(2.0)
+#: Default ratio of standard deviations between adjacent levels of the fast blur: with its
+#: quadratic weights, within 1 % of the brute-force reference (measured 0.7 % at most on the test
+#: scenes, see blur_variable_gaussian).
+LEVEL_RATIO = 2.0**0.25
 
 #: Gaussian kernels are truncated at this many standard deviations (both implementations).
 _TRUNCATE_SIGMAS = 3.5
 #: Smallest non-zero level (px). Below it the per-pixel kernel is the identity blended with the
 #: √2 px Gaussian, weight σ²/2 (variance σ²): the shape of a blur of about a pixel is anyway a
-#: matter of how it is sampled, and this saves one full-resolution level of the fast blur.
+#: matter of how it is sampled, and the fast stack represents this family exactly.
 _MIN_LEVEL_SIGMA_PX = math.sqrt(2.0)
-#: A level opens a coarser pyramid resolution only if, after the down/up resampling, at least this
-#: much variance (coarse px²) of blur is left to apply there (keeps aliasing and imaging small).
-_MIN_EXTRA_VAR = 0.25
+#: A regular level within this ratio below σ_max is dropped (σ_max is always a level).
+_TOP_MERGE = 1.05
+#: Coarse px² of Gaussian blur a level must have left to apply at half resolution, after the
+#: pyrDown/pyrUp pair's own 2 px² (below it the pair's aliasing, 3-7 % of the kernel's peak
+#: between the source's four phases for σ = 2.0-2.4 px, shows against a 10:1 edge) ...
+_FIRST_COARSE_EXTRA = 0.75
+#: ... and at each coarser resolution.
+_MIN_EXTRA_VAR = 1.0
+#: Levels from this σ (px) up receive their energy through the two-point push; below it each
+#: level's energy is pushed down on its own (see blur_variable_gaussian).
+_ATOM_SIGMA_PX = 3.5
 #: The pyramid stops before an axis gets shorter than this (pixels).
 _MIN_COARSE_SIZE_PX = 8
+#: Tile (px) of the atlas that runs the full-resolution levels and the exact pushes.
+_TILE_PX = 64
+#: Frame (px, even, ≥ 3) of the atlas tiles for the pushes: pyrDown reads 2 px around each pixel.
+_LOW_HALO = 4
+#: Pixels per atlas batch.
+_ATLAS_BATCH_PX = 2**17
+#: Samples of the level weights' lookup tables (linear interpolation in between).
+_LUT_SIZE = 8192
+#: Added to |Y| when it weighs the moments of σ², so that a Y = 0 pixel still counts a little.
+_WEIGHT_FLOOR = 1e-30
 #: Images of at least this many pixels take the distance to edges on 2×2 blocks (see
 #: _distance_to_edges).
 _HALF_RES_DISTANCE_PX = 2**20
 #: Bytes of one 4-channel float32 strip buffer in the fast blur (rows = this / (16 · width)).
-_STRIP_BYTES = 16 * 2**20
+_STRIP_BYTES = 4 * 2**20
 _LN10 = math.log(10.0)
 
 
@@ -546,81 +568,170 @@ def blur_variable_gaussian_reference(xyzv, sigma_px) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _Level:
-    sigma_px: float  #: standard deviation of the level's kernel, full-resolution pixels
-    res: int  #: pyramid resolution it is split and blurred at (pixel size 2^res)
-    step_sigma: float  #: blur (res-r pixels) between it and the level below at the same resolution
+def _path_variance_px2(res: int) -> float:
+    """Variance (full-resolution px², per axis) that ``res`` pyrDown/pyrUp pairs add.
 
-
-@dataclass(frozen=True)
-class _Plan:
-    levels: tuple  #: _Level, ascending σ; levels[0] is the identity
-    extra_sigma: tuple  #: per resolution r ≥ 1: blur (res-r px) of its result before going up
-
-
-def _resample_variance_px2(res: int) -> float:
-    """Variance (full-resolution px², per axis) added by going from ``res`` to ``res + 1`` and back.
-
-    cv2.pyrDown (5-tap binomial [1 4 6 4 1]/16, then every other sample) spreads each source pixel
-    with variance 1 of its own pixels, whatever its parity, and cv2.pyrUp's interpolation spreads
-    each coarse pixel with variance 1 fine pixel: 4^res + 4^res in full-resolution pixels.
+    cv2.pyrDown (5-tap binomial, then every other sample) spreads each source pixel with variance
+    1 of its own pixels whatever its parity, and cv2.pyrUp's interpolation spreads each coarse
+    pixel with variance 1 fine pixel, so the pair between resolutions i and i + 1 adds 2·4^i
+    full-resolution px²: Σ_{i<res} 2·4^i = 2(4^res − 1)/3.
     """
-    return 2.0 * 4.0**res
-
-
-def _plan_levels(sigma_max_px: float, shape, level_ratio: float) -> _Plan:
-    """The fast blur's stack and the pyramid resolution that runs each level.
-
-    Levels: the identity, then √2 px · ρ^j up to exactly σ_max, ρ ≤ ``level_ratio``. A level opens
-    the next coarser resolution r + 1 when its variance gap to the level below leaves room for the
-    resampling plus at least _MIN_EXTRA_VAR coarse px² of blur there.
-    """
-    top = max(sigma_max_px, _MIN_LEVEL_SIGMA_PX)
-    steps = int(math.ceil(math.log(top / _MIN_LEVEL_SIGMA_PX) / math.log(level_ratio) - 1e-9))
-    ratio = (top / _MIN_LEVEL_SIGMA_PX) ** (1.0 / steps) if steps > 0 else 1.0
-    ladder = [_MIN_LEVEL_SIGMA_PX * ratio**j for j in range(steps + 1)]
-    max_res, (h, w) = 0, shape
-    while min(h, w) >= 2 * _MIN_COARSE_SIZE_PX:
-        h, w = (h + 1) // 2, (w + 1) // 2
-        max_res += 1
-    levels = [_Level(0.0, 0, 0.0)]
-    extra = []
-    for sigma in ladder:
-        prev = levels[-1]
-        r = prev.res
-        v, v_prev = sigma * sigma, prev.sigma_px**2
-        room = (v - v_prev - _resample_variance_px2(r)) / 4.0 ** (r + 1)
-        if r < max_res and prev.sigma_px > 0.0 and room >= _MIN_EXTRA_VAR:
-            extra.append(math.sqrt(room))
-            levels.append(_Level(sigma, r + 1, 0.0))
-        else:
-            levels.append(_Level(sigma, r, math.sqrt(v - v_prev) / 2.0**r))
-    return _Plan(tuple(levels), tuple(extra))
+    return 2.0 * (4.0**res - 1.0) / 3.0
 
 
 def _kernel_radius(sigma: float) -> int:
     return max(int(math.ceil(_TRUNCATE_SIGMAS * sigma)), 1)
 
 
-def _blur_into(src: np.ndarray, sigma: float, dst: np.ndarray) -> np.ndarray:
-    k = cv2.getGaussianKernel(2 * _kernel_radius(sigma) + 1, sigma, cv2.CV_32F)
-    return cv2.sepFilter2D(src, -1, k, k, dst=dst, borderType=cv2.BORDER_REFLECT)
+def _gaussian_kernel(sigma: float) -> np.ndarray:
+    return cv2.getGaussianKernel(2 * _kernel_radius(sigma) + 1, sigma, cv2.CV_32F)
 
 
-def _share_above(V: np.ndarray, v_lo: float, v_hi: float, dst: np.ndarray) -> np.ndarray:
-    """clip((V − v_lo) / (v_hi − v_lo), 0, 1): the share of a pixel's energy that goes to levels
-    above v_lo when its variance V is split between the levels at v_lo and v_hi."""
-    scale = 1.0 / (v_hi - v_lo)
-    cv2.addWeighted(V, scale, V, 0.0, -v_lo * scale, dst=dst)
-    cv2.threshold(dst, 1.0, 0.0, cv2.THRESH_TRUNC, dst=dst)
-    return cv2.threshold(dst, 0.0, 0.0, cv2.THRESH_TOZERO, dst=dst)[1]
+@dataclass(frozen=True)
+class _Plan:
+    """The levels of the fast blur and how each one is computed (see blur_variable_gaussian)."""
+
+    sigma: tuple  #: σ (px) of each level, ascending; [0] = 0 is the identity; the last may be a phantom
+    res: tuple  #: pyramid resolution (pixel size 2^res) each level is blurred at
+    quad: tuple  #: per interval k between real levels k and k + 1: quadratic weights (else linear)
+    n_real: int  #: levels [0, n_real) are real, the top one is σ_max; a level beyond is a phantom
+    n_fine: int  #: F: levels [0, F) are applied at full resolution
+    first_atom: int  #: X: levels [X, L) are reached through the two-point push (L: none)
+    margin: int  #: mirror margin (px, even) of the canvas the pyramid runs on
+    halo: int  #: reach (px, even) of the full-resolution chain
+
+
+def _plan_levels(sigma_max_px: float, shape, level_ratio: float) -> _Plan:
+    """The fast blur's stack for a σ map whose largest value is ``sigma_max_px``.
+
+    Levels: the identity, √2 px · ρ^j (ρ = ``level_ratio``) below σ_max, σ_max itself (a regular
+    level within 5 % below it is dropped) and a phantom level σ_max · ρ that serves only as the
+    third node of the top interval's quadratic weights. Level k runs at resolution r + 1 (one
+    more than level k − 1) when, after r + 1 pyrDown/pyrUp pairs, at least
+    _FIRST_COARSE_EXTRA (r + 1 = 1) or _MIN_EXTRA_VAR (r + 1 ≥ 2) coarse px² of Gaussian blur is
+    left to apply there. The levels from σ = _ATOM_SIGMA_PX up are reached through the two-point
+    push; intervals whose quadratic nodes would straddle that boundary or a change of resolution
+    among those levels take linear weights.
+    """
+    s1, ratio = _MIN_LEVEL_SIGMA_PX, float(level_ratio)
+    top = max(float(sigma_max_px), s1)
+    lv = [0.0, s1]
+    while lv[-1] * ratio * _TOP_MERGE < top:
+        lv.append(lv[-1] * ratio)
+    if top > lv[-1] * (1.0 + 1e-9):
+        lv.append(top)
+    n_real = len(lv)
+    if n_real >= 3:
+        lv.append(top * ratio)
+    v = [s * s for s in lv]
+    h, w = shape
+    max_res = 0
+    while min(h, w) >= 2 * _MIN_COARSE_SIZE_PX:
+        h, w = (h + 1) // 2, (w + 1) // 2
+        max_res += 1
+    res = [0, 0]
+    for k in range(2, len(lv)):
+        r = res[-1]
+        need = _FIRST_COARSE_EXTRA if r == 0 else _MIN_EXTRA_VAR
+        if r < max_res and (v[k] - _path_variance_px2(r + 1)) / 4.0 ** (r + 1) >= need:
+            r += 1
+        res.append(r)
+    if len(lv) > n_real and res[-1] > res[n_real - 1]:  # a phantom on its own resolution: unused
+        lv, v, res = lv[:n_real], v[:n_real], res[:n_real]
+    L = len(lv)
+    F = next((k for k in range(L) if res[k] > 0), L)
+    X = next((k for k in range(F, n_real) if lv[k] >= _ATOM_SIGMA_PX), L)
+    bounds = [X] + [j for j in range(X + 1, L) if res[j] > res[j - 1]] if X < L else []
+    quad = tuple(
+        k >= 1 and k + 2 < L and not any(k < b <= k + 2 for b in bounds) for k in range(n_real - 1)
+    )
+    reach = _kernel_radius(lv[1]) + sum(_kernel_radius(math.sqrt(v[j] - v[j - 1])) for j in range(2, F))
+    halo = (max(reach, 2) + 1) & ~1
+    margin = halo
+    for k in range(F, L):  # everything a coarse level spreads, plus the pyramid's own reach
+        margin = max(margin, int(math.ceil(_TRUNCATE_SIGMAS * lv[k] + 4 * 2 ** res[k] + 2)))
+    return _Plan(tuple(lv), tuple(res), quad, n_real, F, X, (margin + 1) & ~1, halo)
+
+
+def _level_weights(plan: _Plan, V) -> np.ndarray:
+    """Share of a pixel's energy that each level receives, for variances V (px²): (L, ...) float64.
+
+    On [0, 2 px²] (below the √2 px level) the identity and the √2 px level, linearly in variance
+    (the reference's own family). On every other interval [v_k, v_k+1], the quadratic Lagrange
+    weights on the levels k, k + 1, k + 2 (or linear ones on k, k + 1 where ``plan.quad`` says so).
+    Either way the weights sum to 1 and reproduce the variance (Σ w_j v_j = V) exactly.
+    """
+    v = np.square(np.asarray(plan.sigma, np.float64))
+    n = plan.n_real
+    V = np.clip(np.asarray(V, np.float64), 0.0, v[n - 1])
+    out = np.zeros((len(v),) + V.shape)
+    if n == 1:
+        out[0] = 1.0
+        return out
+    k = np.clip(np.searchsorted(v[:n], V, side="right") - 1, 0, n - 2)
+    for kk in range(n - 1):
+        m = k == kk
+        if not m.any():
+            continue
+        Vm = V[m]
+        if plan.quad[kk]:
+            nodes = (kk, kk + 1, kk + 2)
+            for a in nodes:
+                lag = np.ones_like(Vm)
+                for b in nodes:
+                    if b != a:
+                        lag *= (Vm - v[b]) / (v[a] - v[b])
+                out[a][m] += lag
+        else:
+            t = (Vm - v[kk]) / (v[kk + 1] - v[kk])
+            out[kk][m] += 1.0 - t
+            out[kk + 1][m] += t
+    return out
+
+
+def _luts(rows) -> list:
+    """Rows (C, N) of tabulated functions → LUT images (1, N, 4) float32 for cv2.remap, four
+    functions each (missing channels are 0)."""
+    rows = np.asarray(rows, np.float64)
+    luts = []
+    for c0 in range(0, rows.shape[0], 4):
+        lut = np.zeros((1, rows.shape[1], 4), np.float32)
+        part = rows[c0:c0 + 4]
+        lut[0, :, : part.shape[0]] = part.T
+        luts.append(lut)
+    return luts
+
+
+def _lookup(luts, coord: np.ndarray, ws: _Workspace, tag: str) -> list:
+    """Evaluate the tabulated functions at ``coord`` (LUT sample units), linear interpolation:
+    one 4-channel image per LUT."""
+    n, w = coord.shape
+    zeros = ws.get("lookup_y", (n, w))
+    zeros.fill(0.0)
+    out = []
+    for i, lut in enumerate(luts):
+        dst = ws.get(f"{tag}{i}", (n, w, 4))
+        cv2.remap(lut, coord, zeros, cv2.INTER_LINEAR, dst=dst, borderMode=cv2.BORDER_REPLICATE)
+        out.append(dst)
+    return out
+
+
+_REPLICATE = []
+for _c in range(4):
+    _m = np.zeros((4, 4), np.float32)
+    _m[:, _c] = 1.0
+    _REPLICATE.append(_m)
+
+
+def _replicate(planes: list, c: int, dst: np.ndarray) -> np.ndarray:
+    """Channel c (counted over the list of 4-channel images) copied into all four channels."""
+    return cv2.transform(planes[c // 4], _REPLICATE[c % 4], dst=dst)
 
 
 def _strips(H: int, W: int, halo: int):
     """Row strips [y0, y1) with their haloed extents [ys, ye), ys even (pyramid alignment).
 
-    Strips keep the working set of the many full-width passes in cache (about 16 MB of 4-channel
+    Strips keep the working set of the full-width passes in cache (about 16 MB of 4-channel
     float32 per buffer): measured here, a 4K add runs about twice as fast with its operands cached.
     """
     rows = max(2 * halo, 64, (_STRIP_BYTES // (16 * max(W, 1))) & ~1)
@@ -634,185 +745,407 @@ def _strips(H: int, W: int, halo: int):
         yield y0, y1, ys, ye
 
 
-def _mirror_columns(a: np.ndarray, margin: int, width: int) -> None:
-    """Fill the ``margin`` columns on each side of a[:, margin:margin + width] with its mirror image
-    (half-sample symmetric, like BORDER_REFLECT), in place."""
-    M = margin
-    if M:
-        a[:, :M] = a[:, 2 * M - 1 : M - 1 : -1]
-        a[:, M + width :] = a[:, M + width - 1 : width - 1 : -1]
+def _canvas_index(a0: int, a1: int, margin: int, n: int):
+    """Index of canvas positions [a0, a1) into an axis of length n mirrored by ``margin``
+    (half-sample symmetric, like BORDER_REFLECT): a slice where no mirroring is needed."""
+    if a0 >= margin and a1 <= margin + n:
+        return slice(a0 - margin, a1 - margin)
+    return _reflect_index(np.arange(a0 - margin, a1 - margin), n)
 
 
-def _push_down(E, V, v_lo, v_hi, v_cap, margin, res, ws):
-    """Energy above level v_lo (its share of the split between v_lo and v_hi), pyrDown'ed to the
-    next resolution with its energy-weighted mean variance (each pixel counted as ≥ v_hi).
+def _canvas_rows(a: np.ndarray, y0: int, y1: int, margin: int, dst=None) -> np.ndarray:
+    """Rows [y0, y1) of the canvas of ``a``: ``a`` mirrored by ``margin`` on every side."""
+    rows = a[_canvas_index(y0, y1, margin, a.shape[0])]
+    if not margin:
+        return rows
+    return cv2.copyMakeBorder(rows, 0, 0, margin, margin, cv2.BORDER_REFLECT, dst=dst)
 
-    The result covers the image extended by ``margin`` pixels of its mirror image on every side, so
-    the coarse levels see the borders exactly as the reference does (energy reflected back,
-    half-sample symmetric) and their own border handling stays in the margin. Row strips.
-    Returns (E2, V2), or None when nothing is pushed.
+
+def _atoms(moments: np.ndarray, lo: float, ws: _Workspace, tag: str):
+    """Two-point quadrature of the measures whose moments are moments[..., 0..3] (m0 ≥ 0).
+
+    Returns float32 planes (p1, x1, x2), p2 = 1 − p1: the two-atom measure p1 δ(x1) + p2 δ(x2)
+    with the same mass, mean, variance and third central moment (Gauss quadrature), atoms clipped
+    to [lo, 1]. A measure with (almost) no spread gives one atom at its mean.
     """
-    H, W = V.shape
-    M = margin
+    h, w = moments.shape[:2]
+    m = [ws.get(f"{tag}m{i}", (h, w)) for i in range(4)]
+    cv2.split(moments, m)
+    d, mu, e2, e3, s2, k3, a, r, x1, x2, p1 = (
+        ws.get(f"{tag}{name}", (h, w))
+        for name in ("d", "mu", "e2", "e3", "s2", "k3", "a", "r", "x1", "x2", "p1")
+    )
+    cv2.max(m[0], 1e-37, dst=d)
+    cv2.divide(m[1], d, dst=mu)
+    cv2.divide(m[2], d, dst=e2)
+    cv2.divide(m[3], d, dst=e3)
+    cv2.multiply(mu, mu, dst=s2)
+    cv2.addWeighted(e2, 3.0, s2, -2.0, 0.0, dst=k3)  # κ3 = e3 − μ (3 e2 − 2 μ²)
+    cv2.subtract(e2, s2, dst=s2)  # variance
+    cv2.multiply(k3, mu, dst=k3)
+    cv2.subtract(e3, k3, dst=k3)
+    cv2.max(s2, 1e-7, dst=s2)  # float32 moments of x in [lo, 1]: no finer spread is resolved
+    cv2.divide(k3, s2, dst=a, scale=0.5)  # atoms at μ + a ± √(a² + s²)
+    cv2.min(a, 1.0, dst=a)
+    cv2.max(a, -1.0, dst=a)
+    cv2.multiply(a, a, dst=r)
+    cv2.add(r, s2, dst=r)
+    cv2.sqrt(r, dst=r)
+    cv2.subtract(a, r, dst=x1)
+    cv2.add(a, r, dst=x2)
+    cv2.divide(x2, r, dst=p1, scale=0.5)  # p1 = d2 / (d2 − d1)
+    for x in (x1, x2):
+        cv2.add(x, mu, dst=x)
+        cv2.max(x, lo, dst=x)
+        cv2.min(x, 1.0, dst=x)
+    return p1, x1, x2
+
+
+def _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels):
+    """Full-resolution part of a block: X_0 + G_1 ∗ (X_1 + G ∗ (X_2 + … + G ∗ X_F−1)),
+    X_j = w_j · E, X_0 the identity's share (Horner form: each blur is the step from one level
+    to the next)."""
+    F = plan.n_fine
+    W4 = ws.get("blk_w4", Eb.shape)
+    acc = ws.get("blk_a", Eb.shape)
+    tmp = ws.get("blk_b", Eb.shape)
+    weights = _lookup(luts, cv2.multiply(Sb, scale, dst=ws.get("blk_map", Sb.shape)), ws, "blk_w")
+    cv2.multiply(Eb, _replicate(weights, F - 1, W4), dst=acc)
+    for j in range(F - 1, 0, -1):
+        k = kernels[j]
+        cv2.sepFilter2D(acc, -1, k, k, dst=tmp, borderType=cv2.BORDER_CONSTANT)
+        acc, tmp = tmp, acc
+        cv2.accumulateProduct(Eb, _replicate(weights, j - 1, W4), acc)
+    return acc
+
+
+def _low_block(Eb, Sb, ws, luts, scale, n_exact, atom_lo):
+    """Pushes of a block: pyrDown(w_j · E) for the levels below the atoms and, when there are
+    atoms (``atom_lo`` their lowest x = σ²/σ_max²), the low pixels' share of what the dense push
+    gave the atoms: pyrDown((1 − s) · E) and the moments pyrDown(|Y| (1 − s) · (1, lo, lo², lo³)),
+    s being the atom levels' share."""
+    W4 = ws.get("low_w4", Eb.shape)
+    tmp = ws.get("low_tmp", Eb.shape)
+    weights = _lookup(luts, cv2.multiply(Sb, scale, dst=ws.get("low_map", Sb.shape)), ws, "low_w")
+    n, R = Sb.shape
+    half = (n // 2, R // 2, 4)
+    parts = []
+    for c in range(n_exact + (atom_lo is not None)):
+        cv2.multiply(Eb, _replicate(weights, c, W4), dst=tmp)
+        parts.append(cv2.pyrDown(tmp, dst=ws.get(f"low_d{c}", half)))
+    if atom_lo is not None:
+        c = n_exact
+        wy = cv2.extractChannel(Eb, 1, dst=ws.get("low_wy", Sb.shape))
+        cv2.absdiff(wy, 0.0, dst=wy)
+        cv2.add(wy, _WEIGHT_FLOOR, dst=wy)
+        share = cv2.extractChannel(weights[c // 4], c % 4, dst=ws.get("low_share", Sb.shape))
+        cv2.multiply(wy, share, dst=wy)
+        cv2.merge([wy, wy, wy, wy], dst=tmp)
+        cv2.multiply(tmp, (1.0, atom_lo, atom_lo**2, atom_lo**3), dst=tmp)
+        parts.append(cv2.pyrDown(tmp, dst=ws.get("low_dm", half)))
+    return parts
+
+
+def _atlas(src, S, margin, tiles, halo, ws, block):
+    """Run ``block(Eb, Sb)`` on canvas tiles (_TILE_PX square) stacked in batches.
+
+    Each tile's own pixels are the sources; they sit ``halo`` px inside a zero frame, as deep as
+    anything ``block`` spreads, so the stacked tiles do not interact and each tile's results can
+    be added back in full (overlap-add). Yields (index in batch, frame size, canvas origin of the
+    frame, results) per tile.
+    """
+    T = _TILE_PX
+    R = T + 2 * halo
+    H, W = S.shape
+    Hc, Wc = H + 2 * margin, W + 2 * margin
+    per = max(1, _ATLAS_BATCH_PX // (R * R))
+    for b0 in range(0, len(tiles), per):
+        batch = tiles[b0:b0 + per]
+        Eb = ws.get("atlas_e", (len(batch) * R, R, 4))
+        Sb = ws.get("atlas_s", (len(batch) * R, R))
+        Eb.fill(0.0)
+        Sb.fill(0.0)
+        for i, (ty, tx) in enumerate(batch):
+            y0, x0 = ty * T, tx * T
+            y1, x1 = min(Hc, y0 + T), min(Wc, x0 + T)
+            ys, xs = _canvas_index(y0, y1, margin, H), _canvas_index(x0, x1, margin, W)
+            r0 = i * R + halo
+            Eb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = src[ys][:, xs]
+            Sb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = S[ys][:, xs]
+        results = block(Eb, Sb)
+        for i, (ty, tx) in enumerate(batch):
+            yield i, R, (ty * T - halo, tx * T - halo), results
+
+
+def _add_block(dst, part, i: int, R: int, y0: int, x0: int, op=cv2.add) -> None:
+    """dst[y0:y0 + R, x0:x0 + R] (op)= part[i R:(i + 1) R], clipped to dst."""
+    H, W = dst.shape[:2]
+    a0, a1, b0, b1 = max(0, y0), min(H, y0 + R), max(0, x0), min(W, x0 + R)
+    if a0 < a1 and b0 < b1:
+        d = dst[a0:a1, b0:b1]
+        op(d, part[i * R + a0 - y0:i * R + a1 - y0, b0 - x0:b1 - x0], dst=d)
+
+
+def _atom_pass(plan, r, P, mom, ws, spare=()):
+    """From the atoms' energy P and moments at resolution r: the fractions of P that go to each
+    atom level at r (4-channel images, one channel per level, then the share pushed further), and
+    the energy and moments pushed to r + 1 (None at the last resolution). Row strips, shared
+    between this thread and a second one; ``spare``: ready (h, w, 4) arrays to use for the
+    fractions."""
+    v = [s * s for s in plan.sigma]
+    L = len(v)
+    here = [j for j in range(L) if plan.res[j] == r and j >= plan.first_atom]
+    b = max(j for j in range(L) if plan.res[j] == r)
+    coarser = b + 1 < L
+    vtop = v[plan.n_real - 1]
+    lo = v[plan.first_atom] / vtop if r == 1 else v[min(j for j in range(L) if plan.res[j] == r)] / vtop
+    N = _LUT_SIZE
+    table = _level_weights(plan, np.linspace(0.0, vtop, N))
+    rows = [table[j] for j in here] + ([table[b + 1:].sum(axis=0)] if coarser else [])
+    luts = _luts(rows)
+    h, w = P.shape[:2]
+    spare = list(spare)
+    fractions = [spare.pop() if spare else np.empty((h, w, 4), np.float32) for _ in luts]
+    P2 = mom2 = None
+    if coarser:
+        h2, w2 = (h + 1) // 2, (w + 1) // 2
+        P2 = np.empty((h2, w2, 4), np.float32)
+        mom2 = np.empty((h2, w2, 4), np.float32)
+        lo2 = v[b + 1] / vtop
+        scale, offset = vtop / (v[b + 1] - v[b]), -v[b] / (v[b + 1] - v[b])
+    tag = f"c{r}_"
+
+    def strip(y0, y1, ys, ye, ws):
+        n = ye - ys
+        p1, x1, x2 = _atoms(mom[ys:ye], lo, ws, tag + "atoms_")
+        coord = ws.get(tag + "coord", (n, w))
+        second = _lookup(luts, cv2.multiply(x2, float(N - 1), dst=coord), ws, tag + "s")
+        first = _lookup(luts, cv2.multiply(x1, float(N - 1), dst=coord), ws, tag + "f")
+        p14 = cv2.merge([p1, p1, p1, p1], dst=ws.get(tag + "p14", (n, w, 4)))
+        for i, (f, sec) in enumerate(zip(first, second)):
+            cv2.subtract(f, sec, dst=f)
+            cv2.multiply(f, p14, dst=f)
+            cv2.add(f, sec, dst=f)  # p1 w(x1) + (1 − p1) w(x2)
+            np.copyto(fractions[i][y0:y1], f[y0 - ys:y1 - ys])
+        if not coarser:
+            return
+        c0, c1, cs = y0 // 2, (y1 + 1) // 2, ys // 2
+        down = ws.get(tag + "down", ((n + 1) // 2, w2, 4))
+        pushed = cv2.multiply(P[ys:ye], _replicate(first, len(here), p14), dst=p14)
+        cv2.pyrDown(pushed, dst=down, borderType=cv2.BORDER_REFLECT)
+        np.copyto(P2[c0:c1], down[c0 - cs:c1 - cs])
+        # each atom's share beyond level b is linear in variance between v_b and v_b+1 (the plan
+        # keeps that interval linear), at position max(x, x_b+1)
+        m0 = cv2.extractChannel(mom[ys:ye], 0, dst=ws.get(tag + "m0", (n, w)))
+        wa, wb, ga, gb, ya, yb = (ws.get(tag + f"g{i}", (n, w)) for i in range(6))
+        for x, g, y in ((x1, ga, ya), (x2, gb, yb)):
+            cv2.addWeighted(x, scale, x, 0.0, offset, dst=g)
+            cv2.max(g, 0.0, dst=g)
+            cv2.min(g, 1.0, dst=g)
+            cv2.max(x, lo2, dst=y)
+        cv2.multiply(m0, p1, dst=wa)
+        cv2.subtract(m0, wa, dst=wb)
+        cv2.multiply(wa, ga, dst=wa)
+        cv2.multiply(wb, gb, dst=wb)
+        m4 = [ws.get(tag + f"mm{i}", (n, w)) for i in range(4)]
+        cv2.add(wa, wb, dst=m4[0])
+        for i in range(1, 4):
+            cv2.multiply(wa, ya, dst=wa)
+            cv2.multiply(wb, yb, dst=wb)
+            cv2.add(wa, wb, dst=m4[i])
+        cv2.pyrDown(cv2.merge(m4, dst=p14), dst=down, borderType=cv2.BORDER_REFLECT)
+        np.copyto(mom2[c0:c1], down[c0 - cs:c1 - cs])
+
+    strips = list(_strips(h, w, 4 if coarser else 0))
+    with concurrent.futures.ThreadPoolExecutor(1) as helper:
+        other = helper.submit(lambda: [strip(*st, _Workspace()) for st in strips[1::2]])
+        for st in strips[::2]:
+            strip(*st, ws)
+        other.result()
+    return fractions, here, P2, mom2
+
+
+def _coarse(plan, r, exact, P, mom, ws, spare=()):
+    """Result, at resolution r ≥ 1, of the levels at r and coarser (the pyramid below is added
+    through cv2.pyrUp). ``exact``: pushed energies of the levels below the atoms (consumed);
+    P, mom: the atoms' energy and Y-weighted moments of σ²/σ_max² at this resolution, or None.
+
+    Horner chain from the top level down, each step blurring by the difference of variance to the
+    next level; the first level's own blur (its variance minus the pyramid's) last.
+    """
+    v = [s * s for s in plan.sigma]
+    L = len(v)
+    here = [j for j in range(L) if plan.res[j] == r]
+    h, w = P.shape[:2] if P is not None else next(iter(exact.values())).shape[:2]
+    spare = list(spare)
+    fractions, atom_here, P2, mom2 = (None, [], None, None)
+    if P is not None:
+        fractions, atom_here, P2, mom2 = _atom_pass(plan, r, P, mom, ws, spare[:1])
+        spare = spare[1:] + [mom]  # the moments are not needed any more
+    pool = spare
+
+    def buffer():
+        return pool.pop() if pool else np.empty((h, w, 4), np.float32)
+
+    acc = None
+    for j in reversed(here):
+        if acc is not None:
+            k = _gaussian_kernel(math.sqrt((v[j + 1] - v[j]) / 4.0**r))
+            t = buffer()
+            cv2.sepFilter2D(acc, -1, k, k, dst=t, borderType=cv2.BORDER_REFLECT)
+            pool.append(acc)
+            acc = t
+        if j in exact:
+            X = exact.pop(j)
+            if acc is None:
+                acc = X
+            else:
+                cv2.add(acc, X, dst=acc)
+                pool.append(X)
+            continue
+        c = atom_here.index(j)
+        first = acc is None
+        if first:
+            acc = buffer()
+        for y0, y1, _, _ in _strips(h, w, 0):  # acc += P · f_j, by rows (small W4)
+            W4 = _replicate([f[y0:y1] for f in fractions], c, ws.get(f"c{r}_w4", (y1 - y0, w, 4)))
+            if first:
+                cv2.multiply(P[y0:y1], W4, dst=acc[y0:y1])
+            else:
+                cv2.accumulateProduct(P[y0:y1], W4, acc[y0:y1])
+    k = _gaussian_kernel(math.sqrt((v[here[0]] - _path_variance_px2(r)) / 4.0**r))
+    out = buffer()
+    cv2.sepFilter2D(acc, -1, k, k, dst=out, borderType=cv2.BORDER_REFLECT)
+    pool.append(acc)
+    if here[-1] + 1 < L:
+        exact = {j: cv2.pyrDown(d, borderType=cv2.BORDER_REFLECT) for j, d in exact.items()}
+        below = _coarse(plan, r + 1, exact, P2, mom2, ws)
+        cv2.add(out, cv2.pyrUp(below, dst=buffer(), dstsize=(w, h)), dst=out)
+    return out
+
+
+def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace):
+    """pyrDown of the whole canvas (P) and of the |Y|-weighted moments of x = max(σ², v_X)/σ_max²
+    (mom: |Y| x^m, m = 0..3), at resolution 1, in row strips."""
+    H, W = S.shape
+    M, v = plan.margin, [s * s for s in plan.sigma]
     Hc, Wc = H + 2 * M, W + 2 * M
     h2, w2 = (Hc + 1) // 2, (Wc + 1) // 2
-    E2 = ws.get(("E2", res), (h2, w2, 4))  # these live through the coarser levels' work
-    num = ws.get(("num", res), (h2, w2))
-    den = ws.get(("den", res), (h2, w2))
-    any_pushed = False
+    P = np.empty((h2, w2, 4), np.float32)
+    mom = np.empty((h2, w2, 4), np.float32)
+    vtop = v[plan.n_real - 1]
+    lo = v[plan.first_atom] / vtop
     for y0, y1, ys, ye in _strips(Hc, Wc, 4):
         n = ye - ys
-        if ys >= M and ye <= M + H:  # rows inside the image
-            Ev, Vv = E[ys - M : ye - M], V[ys - M : ye - M]
-        else:  # rows reaching into the margin: mirror them
-            rows = _reflect_index(np.arange(ys - M, ye - M), H)
-            Ev, Vv = E[rows], V[rows]
-        share = ws.get("push_share", (n, Wc))
-        vn = ws.get("push_var", (n, Wc))
-        w4 = ws.get("push_w4", (n, W, 4))
-        pushed = ws.get("push_e", (n, Wc, 4))
-        inner = slice(M, M + W)
-        _share_above(Vv, v_lo, v_hi, dst=share[:, inner])
-        any_pushed = any_pushed or cv2.countNonZero(share[:, inner]) > 0
-        cv2.merge([share[:, inner]] * 4, dst=w4)
-        cv2.multiply(Ev, w4, dst=pushed[:, inner])
-        cv2.max(Vv, v_hi, dst=vn[:, inner])
-        cv2.multiply(vn[:, inner], share[:, inner], dst=vn[:, inner])
-        for arr in (share, vn, pushed):
-            _mirror_columns(arr, M, W)
-        c0, c1, cs = y0 // 2, (y1 + 1) // 2, ys // 2  # coarse rows kept, first coarse row
-        nd = (n + 1) // 2
-        down4 = ws.get("down4", (nd, w2, 4))
-        down1 = ws.get("down1", (nd, w2))
-        cv2.pyrDown(pushed, dst=down4, borderType=cv2.BORDER_REFLECT)
-        np.copyto(E2[c0:c1], down4[c0 - cs : c1 - cs])
-        cv2.pyrDown(vn, dst=down1, borderType=cv2.BORDER_REFLECT)
-        np.copyto(num[c0:c1], down1[c0 - cs : c1 - cs])
-        cv2.pyrDown(share, dst=down1, borderType=cv2.BORDER_REFLECT)
-        np.copyto(den[c0:c1], down1[c0 - cs : c1 - cs])
-    if not any_pushed:
-        return None
-    cv2.add(den, 1e-30, dst=den)  # blocks with nothing pushed: V2 = 0, clipped below
-    V2 = cv2.divide(num, den, dst=num)
-    cv2.max(V2, v_hi, dst=V2)
-    cv2.min(V2, v_cap, dst=V2)
-    return E2, V2
+        Ec = _canvas_rows(src, ys, ye, M, dst=ws.get("strip_e", (n, Wc, 4)))
+        Sc = _canvas_rows(S, ys, ye, M, dst=ws.get("strip_s", (n, Wc)))
+        c0, c1, cs = y0 // 2, (y1 + 1) // 2, ys // 2
+        down = ws.get("strip_down", ((n + 1) // 2, w2, 4))
+        cv2.pyrDown(Ec, dst=down, borderType=cv2.BORDER_REFLECT)
+        np.copyto(P[c0:c1], down[c0 - cs:c1 - cs])
+        x = cv2.multiply(Sc, Sc, dst=ws.get("strip_x", (n, Wc)), scale=1.0 / vtop)
+        cv2.max(x, lo, dst=x)
+        m = [ws.get(f"strip_m{i}", (n, Wc)) for i in range(4)]
+        cv2.extractChannel(Ec, 1, dst=m[0])
+        cv2.absdiff(m[0], 0.0, dst=m[0])
+        cv2.add(m[0], _WEIGHT_FLOOR, dst=m[0])
+        for i in range(1, 4):
+            cv2.multiply(m[i - 1], x, dst=m[i])
+        cv2.pyrDown(cv2.merge(m, dst=ws.get("strip_m4", (n, Wc, 4))), dst=down,
+                    borderType=cv2.BORDER_REFLECT)
+        np.copyto(mom[c0:c1], down[c0 - cs:c1 - cs])
+    return P, mom
 
 
-def _pyramid_margin(plan: _Plan, shape) -> int:
-    """Mirror margin (even, px) that holds everything the coarse levels spread out of the image."""
-    top = plan.levels[-1]
-    reach = _TRUNCATE_SIGMAS * top.sigma_px + 4 * 2**top.res + 2
-    margin = (int(math.ceil(reach)) + 1) & ~1
-    return min(margin, min(shape) & ~1)
+def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -> np.ndarray:
+    """The fast blur of src (H, W, 4) by the σ map S (finite, ≥ 0) with ``plan``; see
+    blur_variable_gaussian for the method."""
+    H, W = S.shape
+    lv, v = plan.sigma, [s * s for s in plan.sigma]
+    L, F, X, M = len(lv), plan.n_fine, plan.first_atom, plan.margin
+    top = lv[plan.n_real - 1]
+    Hc, Wc = H + 2 * M, W + 2 * M
+    h2, w2 = (Hc + 1) // 2, (Wc + 1) // 2
+    coarse, atoms = F < L, X < L
 
+    # Tiles (canvas) with fine energy (0 < σ < σ_F), and with pixels below the atoms (σ < σ_X).
+    T = _TILE_PX
+    nty, ntx = -(-Hc // T), -(-Wc // T)
+    s_fine = lv[F] if coarse else math.inf  # identity and fine levels: σ < σ_F
+    s_low = lv[X] if atoms else math.inf  # levels below the atoms: σ < σ_X
+    fine_tiles, low_tiles = [], []
+    row = ws.get("tile_row", (T, ntx * T))
+    for ty in range(nty):
+        y0, y1 = ty * T, min(Hc, ty * T + T)
+        blk = row[: y1 - y0]
+        blk.fill(math.inf)
+        blk[:, :Wc] = _canvas_rows(S, y0, y1, M)
+        lowest = blk.reshape(y1 - y0, ntx, T).min(axis=(0, 2))
+        fine_tiles += [(ty, int(tx)) for tx in np.flatnonzero(lowest < s_fine)]
+        low_tiles += [(ty, int(tx)) for tx in np.flatnonzero((lowest < s_low) & (lowest < math.inf))]
 
-def _scatter(E: np.ndarray, V: np.ndarray, plan: _Plan, res: int, ws: _Workspace) -> np.ndarray:
-    """Scatter of energy E (at resolution ``res``; V its variances, full-res px²) over the levels at
-    this resolution and coarser ones. Returns a new array owned by the caller.
+    table = _level_weights(plan, np.linspace(0.0, top, _LUT_SIZE) ** 2)  # over σ
+    scale = (_LUT_SIZE - 1) / top
+    n_exact = min(X, L) - F
+    low_rows = [table[j] for j in range(F, F + n_exact)]
+    if atoms:
+        low_rows.append(table[:X].sum(axis=0))  # 1 − s: the share below the atom levels
 
-    Horner form: with a..b the levels at this resolution and C the upsampled coarser result,
-    acc = X_a + G_a+1 ∗ (X_a+1 + … + G_b ∗ (X_b + C)), X_k = w_k · E and G_k the step blur between
-    levels k − 1 and k, so the energy of level k meets the blurs below it: variance σ_k² in all.
-    Runs in row strips with halos wide enough for every blur of the chain (the result is the same
-    as on the whole image).
-    """
-    levels = plan.levels
-    here = [i for i, lv in enumerate(levels) if lv.res == res]
-    a, b = here[0], here[-1]
-    var = [lv.sigma_px**2 for lv in levels]
-    H, W = V.shape
-    coarser = b + 1 < len(levels)
-    extra = plan.extra_sigma[res - 1] if res > 0 else 0.0
-    # Rows each strip needs beyond its own: every blur of the chain, plus pyrUp's reach (2 rows).
-    halo = sum(_kernel_radius(levels[i].step_sigma) for i in here if i != a)
-    halo += _kernel_radius(extra) if extra > 0.0 else 0
-    halo = (halo + 4 + 1) & ~1
-    strips = list(_strips(H, W, halo))
-    span = max(ye - ys for _, _, ys, ye in strips)
+    def pushes(ws):
+        """The coarse side of the full-resolution work: the atoms' energy and moments (a pyrDown
+        of the whole canvas), then the low pixels' pushes (their exact levels; their part taken
+        out of the atoms')."""
+        P = mom = None
+        exact = {j: np.zeros((h2, w2, 4), np.float32) for j in range(F, F + n_exact)}
+        targets = [(exact[j], cv2.add) for j in range(F, F + n_exact)]
+        if atoms:
+            P, mom = _dense_push(src, S, plan, ws)
+            targets += [(P, cv2.subtract), (mom, cv2.subtract)]
+        if low_rows:
+            luts = _luts(low_rows)
+            lo = v[X] / v[plan.n_real - 1] if atoms else None
 
-    coarse, margin = None, 0
-    if coarser:
-        # Pass 1: push the energy bound for coarser levels down one resolution (at the finest
-        # resolution onto a canvas with mirrored margins), then scatter it there.
-        margin = _pyramid_margin(plan, (H, W)) if res == 0 else 0
-        pushed = _push_down(E, V, var[b], var[b + 1], var[-1], margin, res, ws)
-        if pushed is not None:
-            coarse = _scatter(*pushed, plan, res + 1, ws)
+            def low(Eb, Sb):
+                return _low_block(Eb, Sb, ws, luts, scale, n_exact, lo)
 
-    # Pass 2: the chain, top level first, strip by strip. Scratch is shared by all resolutions
-    # (each uses it only while no other does).
-    bufs = [ws.get("buf0", (span, W, 4)), ws.get("buf1", (span, W, 4))]
-    w4 = ws.get("w4", (span, W, 4))
-    planes = [ws.get(f"plane{k}", (span, W)) for k in range(3)]
-    out = np.empty(E.shape, dtype=np.float32)
-    for y0, y1, ys, ye in strips:
-        n = ye - ys
-        share_hi, share_lo, w = (p[:n] for p in planes)
-        W4 = w4[:n]
-        buf = [bufs[0][:n], bufs[1][:n]]
-        Ev, Vv = E[ys:ye], V[ys:ye]
-        acc = None
-        if coarse is not None:
-            # the coarse canvas rows and columns over this strip, with 2 of halo, upsampled
-            M = margin
-            h2, w2 = coarse.shape[:2]
-            cs, ce = max(0, (ys + M) // 2 - 2), min(h2, (ye + M + 1) // 2 + 2)
-            cc0, cc1 = max(0, M // 2 - 2), min(w2, (M + W + 1) // 2 + 2)
-            size = (
-                min(2 * (cc1 - cc0), W + 2 * M - 2 * cc0),
-                min(2 * (ce - cs), H + 2 * M - 2 * cs),
-            )
-            up = ws.get("up", size[::-1] + (4,))
-            cv2.pyrUp(coarse[cs:ce, cc0:cc1], dst=up, dstsize=size)
-            r, c = ys + M - 2 * cs, M - 2 * cc0
-            np.copyto(buf[0], up[r : r + n, c : c + W])
-            acc = 0
-        if coarser:
-            _share_above(Vv, var[b], var[b + 1], dst=share_hi)
-        for i in reversed(here):
-            # weight of level i: share above level i − 1 minus share above level i
-            has_hi, has_lo = i < b or coarser, i > a
-            if has_lo:
-                _share_above(Vv, var[i - 1], var[i], dst=share_lo)
-            if has_lo and has_hi:
-                weight = cv2.subtract(share_lo, share_hi, dst=w)
-            elif has_lo:
-                weight = share_lo
-            elif has_hi:
-                weight = cv2.subtract(1.0, share_hi, dst=w)
-            else:
-                weight = None
-            if weight is not None:
-                cv2.merge([weight] * 4, dst=W4)
-            final = i == a and extra == 0.0
-            if final:  # last term: write w · E + acc straight into the output rows
-                r0, r1 = y0 - ys, y1 - ys
-                rows = out[y0:y1]
-                if weight is None:
-                    np.copyto(rows, Ev[r0:r1])
-                else:
-                    cv2.multiply(Ev[r0:r1], W4[r0:r1], dst=rows)
-                if acc is not None:
-                    cv2.add(rows, buf[acc][r0:r1], dst=rows)
-                break
-            if acc is None:  # the first term: acc = w · E
-                acc = 0
-                if weight is None:
-                    np.copyto(buf[acc], Ev)
-                else:
-                    cv2.multiply(Ev, W4, dst=buf[acc])
-            elif weight is None:
-                cv2.add(buf[acc], Ev, dst=buf[acc])
-            else:
-                cv2.accumulateProduct(Ev, W4, buf[acc])  # acc += w · E
-            if i != a:
-                _blur_into(buf[acc], levels[i].step_sigma, buf[1 - acc])
-                acc = 1 - acc
-            share_hi, share_lo = share_lo, share_hi
-        if extra > 0.0:
-            _blur_into(buf[acc], extra, buf[1 - acc])
-            np.copyto(out[y0:y1], buf[1 - acc][y0 - ys : y1 - ys])
+            for i, R, (y0, x0), parts in _atlas(src, S, M, low_tiles, _LOW_HALO, ws, low):
+                for (dst, op), part in zip(targets, parts):
+                    _add_block(dst, part, i, R // 2, y0 // 2, x0 // 2, op)
+        return exact, P, mom
+
+    # The coarse side runs in a second thread while the full-resolution levels run here: they
+    # share no output (cv2 releases the GIL; each thread has its own scratch).
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        coarse_side = pool.submit(pushes, _Workspace()) if coarse else None
+        out = np.zeros((H, W, 4), np.float32)
+        kernels = {1: _gaussian_kernel(lv[1])}
+        kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
+        luts = _luts(table[:F])
+
+        def fine(Eb, Sb):
+            return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels)
+
+        for i, R, (y0, x0), acc in _atlas(src, S, M, fine_tiles, plan.halo, ws, fine):
+            _add_block(out, acc, i, R, y0 - M, x0 - M)
+        # While the coarse side finishes: touch the two resolution-1 arrays the pyramid will
+        # need (first writes to fresh memory cost as much as the arithmetic at 4K).
+        spare = []
+        if coarse:
+            for _ in range(2):
+                spare.append(np.empty((h2, w2, 4), np.float32))
+                spare[-1].fill(0.0)
+        exact, P, mom = coarse_side.result() if coarse else ({}, None, None)
+    if not coarse:
+        return out
+
+    C1 = _coarse(plan, 1, exact, P, mom, ws, spare)
+    for y0, y1, _, _ in _strips(H, W, 0):  # out += the coarse result, brought up and cropped
+        cs, ce = max(0, (y0 + M) // 2 - 2), min(h2, (y1 + M + 1) // 2 + 2)
+        up = ws.get("strip_e", (2 * (ce - cs), 2 * w2, 4))
+        cv2.pyrUp(C1[cs:ce], dst=up, dstsize=(2 * w2, 2 * (ce - cs)))
+        rows = out[y0:y1]
+        r = y0 + M - 2 * cs
+        cv2.add(rows, up[r:r + y1 - y0, M:M + W], dst=rows)
     return out
 
 
@@ -827,8 +1160,8 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
         Per-pixel standard deviation in pixels, finite and ≥ 0.
     level_ratio : float
         Largest ratio of standard deviations between adjacent levels of the stack, in (1, 2].
-        √2 (default) is the speed/accuracy balance; 2^(1/4) roughly halves the error and doubles the
-        full-resolution work.
+        Default 2^(1/4): within 1 % of the reference (see Notes); √2 has about half the levels
+        and 2-6 times the error (up to 3.9 % on the test scenes).
 
     Returns
     -------
@@ -837,18 +1170,38 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
 
     Notes
     -----
-    Levels √2 px · ρ^j up to exactly σ_max, plus the identity. Each pixel's energy goes to the two
-    levels whose variances bracket σ², linearly in variance, so the mixture's variance is exact
-    (its tails are a little heavier than a Gaussian's: the error against the reference is largest
-    beside strong edges). The sum over levels runs in Horner form, from the top level down, each
-    step blurring the running sum by the difference between consecutive levels. A level whose
-    variance exceeds the one below by the pyramid's resampling variance plus 0.25 coarse px² runs at
-    half resolution (recursively): the energy bound for it is pushed through cv2.pyrDown together
-    with its energy-weighted variance, on a canvas that mirrors the image across its borders, and
-    comes back through cv2.pyrUp; both preserve sums, so the image sum is preserved (up to float32
-    rounding) and borders behave as in the reference. Full-resolution work runs in row strips that
-    stay in cache. Non-finite pixels are passed through and not spread.
-    ``bench/detail_validation.py`` prints the error against the reference.
+    The per-pixel kernel G_σ is a combination of Gaussian levels G_σj (the identity, √2 px · ρ^j,
+    σ_max, and a phantom level above σ_max): each pixel's energy goes to the levels with the
+    quadratic Lagrange weights in variance of the three levels from the one at or below σ²
+    (linear weights below √2 px, as in the reference, and at the boundaries named below). The
+    weights sum to 1 and reproduce σ² and the kernel's fourth moment; with linear weights on two
+    levels instead (the variance alone), the error doubles or triples beside strong edges.
+
+    - Levels below _FIRST_COARSE_EXTRA coarse px² of room run at full resolution (√2 … 2 px for
+      ρ = 2^(1/4)): a Horner chain X_1 + G ∗ (X_2 + …), blurred by the steps between levels.
+    - The others run on a pyramid (cv2.pyrDown / pyrUp, both sum-preserving) on a canvas that
+      mirrors the image by a margin as wide as they spread, so the borders behave as in the
+      reference (energy reflected back, half-sample symmetric): each resolution runs a Horner
+      chain of its levels and adds the coarser result brought up by cv2.pyrUp; every level gets
+      its exact variance (σ_j² minus the pyramid's own).
+    - Pushing energy down a resolution averages pixels with different σ. For the levels below
+      _ATOM_SIGMA_PX (3.5 px) each level's energy w_j · E is pushed on its own, exactly. Above,
+      where the blur is wide enough for a summary to do, the energy goes down whole with the
+      first four moments of σ²/σ_max² (weighted by |Y|), and at each coarse pixel the distribution
+      of σ² is replaced by its two-point Gauss quadrature (the same mass, mean, variance and
+      skewness) before the level weights are taken. X, Z and V follow Y's split there.
+    - The full-resolution work and the exact pushes only concern pixels below 3.5 px, which lie
+      beside strong edges: they run on the _TILE_PX tiles that hold such pixels, each in a zero
+      frame as deep as its spread, stacked into one image (an atlas) per batch and added back.
+    - The full-resolution levels run in this thread while a second one pushes the energy down
+      (the two share no output); the coarse pixels' quadrature runs on both, by row strips. The
+      result does not depend on the threads' timing, nor on the strip size.
+
+    Measured against the reference (``bench/detail_validation.py``, tests): at most 0.7 % per
+    pixel on the test scenes (textures and 10:1, 4:1, 3:1 edges, both methods' σ maps at
+    σ0 = 2.8 and 8.5 px); the error grows with the contrast across an edge (a colour channel that
+    changes 33:1 across a coloured 10:1 edge: 1.4 %) and is 2-4 % for uncorrelated (white-noise)
+    σ maps. Non-finite pixels are passed through and not spread.
     """
     ratio = _number("level_ratio", level_ratio)
     if not 1.0 < ratio <= 2.0:
@@ -859,7 +1212,7 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
 
 
 def _blur(src: np.ndarray, S: np.ndarray, level_ratio: float = LEVEL_RATIO, ws=None):
-    """Fast blur of ``src`` by σ map S; S is overwritten only when a workspace ``ws`` is given.
+    """Fast blur of ``src`` by σ map S (not modified).
 
     Non-finite pixels (NaN or ±inf in any channel) are passed through unchanged and not spread:
     a single NaN would otherwise turn every level it reaches into NaN.
@@ -867,15 +1220,13 @@ def _blur(src: np.ndarray, S: np.ndarray, level_ratio: float = LEVEL_RATIO, ws=N
     sigma_max = cv2.minMaxLoc(S)[1] if S.size else 0.0
     if sigma_max <= 0.0:
         return src.copy()
+    ws = ws if ws is not None else _Workspace()
     bad = None
-    if not all(math.isfinite(v) for v in cv2.sumElems(src)):  # float64 sums: finite iff all are
+    if not all(math.isfinite(val) for val in cv2.sumElems(src)):  # float64 sums: finite iff all are
         bad = ~np.isfinite(src).all(axis=2)
         original, src = src, np.where(bad[..., None], np.float32(0.0), src)
         S = np.where(bad, np.float32(0.0), S)
-        ws = ws if ws is not None else _Workspace()
-    plan = _plan_levels(float(sigma_max), S.shape, level_ratio)
-    V = cv2.multiply(S, S, dst=S if ws is not None else None)
-    out = _scatter(src, V, plan, 0, ws if ws is not None else _Workspace())
+    out = _fast_scatter(src, S, _plan_levels(float(sigma_max), S.shape, level_ratio), ws)
     if bad is not None:
         out[bad] = original[bad]
     return out

@@ -40,17 +40,27 @@ The kernel is integrated over each pixel's area (supersampled; the Gaussian core
 erf), truncated at ``kernel_radius_deg`` and renormalised. The image is convolved with a
 multiscale decomposition of the kernel that is exact in energy and never wraps around (see
 :func:`glare_Spencer1995`); kernels, their splits and spectra are memoised (pure functions of the
-parameters), so a sequence at a fixed field of view pays for them once.
+parameters), so a sequence at a fixed field of view pays for them once. The split, the expensive
+part (about 0.3 s for a 4K frame: the pupil's diffraction pattern, its spectral average, the
+decomposition), is also kept on disk, under ``$NIGHTPIPE_CACHE`` (default ``~/.cache/nightpipe``;
+``off`` disables it) as ``glare-split-<hash>.npz``, keyed by the parameters and a digest of this
+module's source and of numpy's and OpenCV's versions, so that each new process (one
+``nightpipe grade``) does not rebuild it; an unwritable or corrupt cache only costs the rebuild.
+Convolutions use OpenCV's DFT (cv2.dft, float32).
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import os
+import tempfile
+import zipfile
+from pathlib import Path
 
 import cv2
 import numpy as np
-import scipy.fft
 
 from ._common import as_xyzv, pixels_per_degree
 from .blueshift import mesopic_weight_Jensen2001
@@ -66,6 +76,8 @@ __all__ = [
     "glare_kernel",
     "glare_Spencer1995",
     "glare",
+    "CACHE_ENV",
+    "cache_dir",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -160,8 +172,6 @@ _AP_DTHETA_DEG = math.degrees(LAMBDA_REF_NM * 1e-9 / (_AP_N * _AP_DX_UM * 1e-6))
 
 #: Level-0 (full resolution) part of the kernel: offsets with max(|dx|, |dy|) ≤ this (pixels).
 _NEAR_RADIUS_PX = 2
-#: Threads of scipy.fft (-1: all CPUs).
-_FFT_WORKERS = -1
 #: Largest far-level kernel radius in pixels of the first far level (see _far_levels).
 _FAR_LEVEL_RADIUS_PX = 384
 #: Radius (degrees, 12-48 px) within which the brightest pixels get the exact kernel.
@@ -389,9 +399,9 @@ def _stellation_pattern(seed: int) -> np.ndarray:
     Returned as float32 (N, N), centre at (N/2, N/2). Cached: it depends on the seed only.
     """
     ap = _aperture_Ritschel2009(seed)
-    spec = scipy.fft.fft2(ap, workers=_FFT_WORKERS)  # complex64 for a float32 input
-    power = (spec.real * spec.real + spec.imag * spec.imag).astype(np.float32)
-    power = scipy.fft.fftshift(power)
+    spec = cv2.dft(ap, flags=cv2.DFT_COMPLEX_OUTPUT)  # (N, N, 2) float32
+    power = cv2.magnitude(spec[:, :, 0], spec[:, :, 1])
+    power = np.fft.fftshift(cv2.multiply(power, power))
     n = _AP_N
     coords = np.arange(n, dtype=np.float32) - n / 2
     ring = (np.hypot(coords[:, None], coords[None, :]) + 0.5).astype(np.int32)
@@ -768,31 +778,125 @@ def _split_kernel(kernel: np.ndarray, ppd: float):
 
 
 def _fft_shape(h: int, w: int, rho: int) -> tuple[int, int]:
-    return (scipy.fft.next_fast_len(h + 2 * rho, real=True),
-            scipy.fft.next_fast_len(w + 2 * rho, real=True))
+    return cv2.getOptimalDFTSize(h + 2 * rho), cv2.getOptimalDFTSize(w + 2 * rho)
 
 
 def _kernel_spectrum(kern2d: np.ndarray, shape) -> np.ndarray:
-    """rfft2 (on the grid ``shape``) of a centred (2ρ+1)² kernel placed with its centre at
-    index (0, 0), wrapped. The row transforms are taken of the 2ρ+1 non-zero rows only."""
+    """cv2.dft (float32, CCS-packed) on the grid ``shape`` of a centred (2ρ+1)² kernel placed
+    with its centre at index (0, 0), wrapped."""
     rho = kern2d.shape[0] // 2
     offs = np.arange(-rho, rho + 1)
-    rows = np.zeros((2 * rho + 1, shape[1]), np.float32)
-    rows[:, offs % shape[1]] = kern2d
-    spec = np.zeros((shape[0], shape[1] // 2 + 1), np.complex64)
-    spec[offs % shape[0]] = scipy.fft.rfft(rows, axis=1, workers=_FFT_WORKERS)
-    return scipy.fft.fft(spec, axis=0, workers=_FFT_WORKERS, overwrite_x=True)
+    grid = np.zeros(shape, np.float32)
+    grid[np.ix_(offs % shape[0], offs % shape[1])] = kern2d
+    return cv2.dft(grid)
+
+
+# --------------------------------------------------------------------------------------------
+# Disk cache of the kernel decomposition
+# --------------------------------------------------------------------------------------------
+
+#: Environment variable naming the folder of nightpipe's disk cache (the one render_stub's
+#: atmosphere tables use too); ``off``, ``none`` or ``0`` disables it. Unset or empty:
+#: ``~/.cache/nightpipe``.
+CACHE_ENV = "NIGHTPIPE_CACHE"
+
+
+def cache_dir() -> Path | None:
+    """The folder of the disk cache (see :data:`CACHE_ENV`), or None when it is disabled."""
+    value = os.environ.get(CACHE_ENV, "").strip()
+    if value.lower() in ("off", "none", "0"):
+        return None
+    if value:
+        return Path(value).expanduser()
+    try:
+        return Path.home() / ".cache" / "nightpipe"
+    except RuntimeError:  # no home folder to be found: no cache
+        return None
+
+
+@functools.lru_cache(maxsize=1)
+def _code_version() -> str:
+    """Digest of this module's source and of the libraries that shape the kernel: a cached
+    decomposition is used only by the code that made it."""
+    h = hashlib.sha256(Path(__file__).read_bytes())
+    for mod in (np, cv2):
+        h.update(str(getattr(mod, "__version__", "")).encode())
+    return h.hexdigest()
+
+
+def _split_path(key) -> tuple[Path | None, str]:
+    ident = f"glare-split|{key!r}|{_code_version()}"
+    folder = cache_dir()
+    name = f"glare-split-{hashlib.sha256(ident.encode()).hexdigest()[:32]}.npz"
+    return (folder / name if folder is not None else None), ident
+
+
+def _load_split(key):
+    """The decomposition of ``key`` from the disk cache, or None (absent, unreadable, stale)."""
+    path, ident = _split_path(key)
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["ident"]) != ident:
+                return None
+            factors = [int(f) for f in z["factors"]]
+            levels = [(f, np.ascontiguousarray(z[f"level{i}"], np.float32))
+                      for i, f in enumerate(factors)]
+            core = np.ascontiguousarray(z["core"], np.float32)
+            corr = np.ascontiguousarray(z["corr"], np.float32)
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        return None  # unreadable or stale: rebuilt and stored again
+    ok = (core.ndim == 2 and corr.ndim == 5 and corr.shape[-1] == 4 and levels
+          and all(k.ndim == 3 and k.shape[2] == 4 for _, k in levels)
+          and all(np.isfinite(a).all() for a in [core, corr] + [k for _, k in levels]))
+    return (core, levels, corr) if ok else None
+
+
+def _save_split(key, split) -> None:
+    """Store a decomposition in the disk cache, atomically; an unwritable cache is skipped (the
+    decomposition is then rebuilt by the next process, as without a cache)."""
+    path, ident = _split_path(key)
+    if path is None:
+        return
+    core, levels, corr = split
+    arrays = {f"level{i}": k for i, (_, k) in enumerate(levels)}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".glare-split-", suffix=".npz", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, ident=np.array(ident), core=core, corr=corr,
+                         factors=np.array([f for f, _ in levels], np.int64), **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+    except OSError:
+        pass
 
 
 @functools.lru_cache(maxsize=2)
 def _split_cached(key):
-    return _split_kernel(_kernel_cached(*key), key[0])
+    """The multiscale decomposition of the kernel ``key`` (see _split_kernel): from memory, else
+    from the disk cache, else built (about 0.3 s for a 4K frame) and stored there."""
+    split = _load_split(key)
+    if split is None:
+        split = _split_kernel(_kernel_cached(*key), key[0])
+        _save_split(key, split)
+    return split
 
 
 @functools.lru_cache(maxsize=2)
 def _spectra_cached(key, level: int, shape):
+    """The four channels' kernel spectra of a far level on the DFT grid ``shape``, stacked
+    (4, shape[0], shape[1]) float32 in cv2's CCS packing."""
     kern = _split_cached(key)[1][level][1]
-    return tuple(_kernel_spectrum(np.ascontiguousarray(kern[:, :, c]), shape) for c in range(4))
+    out = np.empty((4,) + tuple(shape), np.float32)
+    for c in range(4):
+        out[c] = _kernel_spectrum(np.ascontiguousarray(kern[:, :, c]), shape)
+    out.setflags(write=False)
+    return out
 
 
 def _pad_into(buf: np.ndarray, chan: np.ndarray, rho: int, border: int) -> None:
@@ -817,19 +921,20 @@ def _pad_into(buf: np.ndarray, chan: np.ndarray, rho: int, border: int) -> None:
 
 def _convolve_channels(img: np.ndarray, spectra, rho: int, shape, border: int) -> np.ndarray:
     """Linear convolution of each channel of img (h, w, 4) with a kernel of radius ρ given by
-    its spectrum on an FFT grid ``shape`` ≥ (h + 2ρ, w + 2ρ): no wrap-around (the kernel's
-    cyclic reach from any kept pixel stays within the padded image, whatever lies beyond it)."""
-    h, w = img.shape[:2]
-    buf = np.empty(shape, np.float32)  # reused for the 4 channels
-    buf[h + 2 * rho:, :] = 0.0  # beyond the padded image: never written below
-    buf[: h + 2 * rho, w + 2 * rho:] = 0.0
+    its spectrum (cv2.dft, CCS) on a grid ``shape`` ≥ (h + 2ρ, w + 2ρ): no wrap-around (the
+    kernel's cyclic reach from any kept pixel stays within the padded image, whatever lies
+    beyond it)."""
+    h, w, nc = img.shape
+    buf = np.zeros(shape, np.float32)  # reused for the 4 channels; beyond the padded image: 0
+    spec = np.empty(shape, np.float32)
+    res = np.empty(shape, np.float32)
     out = np.empty(img.shape, np.float32)
-    for c in range(img.shape[2]):
+    for c in range(nc):
         _pad_into(buf, img[:, :, c], rho, border)
-        spec = scipy.fft.rfft2(buf, workers=_FFT_WORKERS)
-        spec *= spectra[c]
-        res = scipy.fft.irfft2(spec, s=shape, workers=_FFT_WORKERS, overwrite_x=True)
-        out[:, :, c] = res[rho: rho + h, rho: rho + w]
+        cv2.dft(buf, dst=spec)
+        cv2.mulSpectrums(spec, spectra[c], 0, spec)
+        cv2.idft(spec, dst=res, flags=cv2.DFT_SCALE | cv2.DFT_REAL_OUTPUT)
+        cv2.insertChannel(res[rho: rho + h, rho: rho + w], out, c)
     return out
 
 
@@ -838,7 +943,8 @@ def _glare_direct(src, kernel, border):
     h, w = src.shape[:2]
     rho = kernel.shape[0] // 2
     shape = _fft_shape(h, w, rho)
-    spectra = [_kernel_spectrum(np.ascontiguousarray(kernel[:, :, c]), shape) for c in range(4)]
+    spectra = np.stack([_kernel_spectrum(np.ascontiguousarray(kernel[:, :, c]), shape)
+                        for c in range(4)])
     return _convolve_channels(src, spectra, rho, shape, border)
 
 
@@ -887,17 +993,21 @@ def _bright_pixels(img: np.ndarray, block_mean_y: np.ndarray, f: int) -> np.ndar
 
 def _add_filtered(acc: np.ndarray, img: np.ndarray, kern: np.ndarray, border: int,
                   strip: int = 256) -> None:
-    """acc += img correlated with kern (cv2.filter2D), in strips of rows (no full-size temporary)."""
+    """acc += img correlated with kern (cv2.filter2D), in strips of rows (no full-size temporary).
+
+    Each strip is filtered with r rows of the image around it (r the kernel's radius), and only
+    its own rows are kept: those see the image itself, or the border rule at the image's edges.
+    """
     h = img.shape[0]
     r = kern.shape[0] // 2
+    tmp = np.empty((min(h, strip + 2 * r),) + img.shape[1:], np.float32)
     for y0 in range(0, h, strip):
         y1 = min(h, y0 + strip)
         a, b = max(0, y0 - r), min(h, y1 + r)
-        ext = img[a:b]
-        top, bot = r - (y0 - a), r - (b - y1)
-        if top or bot:
-            ext = cv2.copyMakeBorder(ext, top, bot, 0, 0, border, value=0.0)
-        acc[y0:y1] += cv2.filter2D(ext, -1, kern, borderType=border)[r: r + (y1 - y0)]
+        t = tmp[: b - a]
+        cv2.filter2D(img[a:b], -1, kern, dst=t, borderType=border)
+        rows = acc[y0:y1]
+        cv2.add(rows, t[y0 - a: y1 - a], dst=rows)
 
 
 def _glare_multiscale(src, key, border, strength):
@@ -912,8 +1022,8 @@ def _glare_multiscale(src, key, border, strength):
     means = []
     cur = base
     for f, _ in levels:
-        cur = cv2.resize(cur, (wp // f, hp // f),
-                         interpolation=cv2.INTER_AREA)
+        dst = np.empty((hp // f, wp // f, 4), np.float32)
+        cur = cv2.resize(cur, (wp // f, hp // f), dst=dst, interpolation=cv2.INTER_AREA)
         means.append(cur)
     if not math.isfinite(float(np.sum(means[-1], dtype=np.float64))):
         bad = int(np.count_nonzero(~np.isfinite(src)))
@@ -932,7 +1042,8 @@ def _glare_multiscale(src, key, border, strength):
         if acc is not None:
             conv += acc
         tgt = means[li - 1].shape[:2] if li > 0 else (hp, wp)
-        acc = cv2.resize(conv, (tgt[1], tgt[0]), interpolation=cv2.INTER_LINEAR)
+        acc = cv2.resize(conv, (tgt[1], tgt[0]), dst=np.empty(tgt + (4,), np.float32),
+                         interpolation=cv2.INTER_LINEAR)
     if strength != 1.0:
         acc *= np.float32(strength)
     k0 = strength * core.astype(np.float64)

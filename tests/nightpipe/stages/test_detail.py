@@ -38,17 +38,29 @@ def measure(img: np.ndarray) -> tuple[float, float]:
 
 def small_scene(h: int = 64, w: int = 64, *, edges: bool = True, seed: int = 5) -> np.ndarray:
     """Night texture at 1e-3 cd/m² (log-normal, 20 %, σ = 1.5 px correlation) with a 10:1 rectangle,
-    a 4:1 dark disk and a thin 3:1 line; X, Z, V proportional to Y."""
+    a 4:1 dark disk and a thin 3:1 line (placed relative to the size, as in
+    bench/detail_validation.py); X, Z, V proportional to Y."""
     rng = np.random.default_rng(seed)
     x = np.arange(w)[None, :] + 0.0
     y = np.arange(h)[:, None] + 0.0
     tex = cv2.GaussianBlur(rng.standard_normal((h, w)).astype(np.float32), (0, 0), 1.5)
     Y = 1e-3 * np.exp(0.2 * tex / tex.std()) * np.ones((h, w))
     if edges:
-        Y = np.where((x > 34) & (y > 14) & (y < 50), 10.0 * Y, Y)
-        Y = np.where(np.hypot(x - 16, y - 46) < 9, 0.25 * Y, Y)
+        Y = np.where((x > 0.53 * w) & (y > 0.22 * h) & (y < 0.78 * h), 10.0 * Y, Y)
+        Y = np.where(np.hypot(x - 0.25 * w, y - 0.72 * h) < 0.14 * min(h, w), 0.25 * Y, Y)
         Y = np.where(np.abs(y - 0.5 * x - 5) < 0.8, 3.0 * Y, Y)
     return np.stack([0.95 * Y, Y, 1.09 * Y, 2.3 * Y], axis=-1).astype(np.float32)
+
+
+def worst_relative_error(fast: np.ndarray, ref: np.ndarray, floor: float = 1e-3):
+    """(max |fast − ref| / |ref|, fraction left out) over the values whose |ref| is at least
+    ``floor`` of their channel's peak |ref|: the issue's per-pixel metric. In the scenes below it
+    leaves nothing out (their darkest pixels, the 4:1 disk, are at 0.4 % of the peak, the 3:1 line
+    across the 10:1 rectangle)."""
+    ref = ref.astype(np.float64)
+    keep = np.abs(ref) >= floor * np.abs(ref).max(axis=(0, 1))
+    rel = np.abs(fast.astype(np.float64) - ref)[keep] / np.abs(ref)[keep]
+    return float(rel.max()), float(1.0 - keep.mean())
 
 
 @pytest.fixture(scope="module")
@@ -145,13 +157,19 @@ def test_half_resolution_distance_is_a_lower_bound(monkeypatch, pattern):
 
 
 def test_dispatcher_defaults_to_edge_stopping(pattern):
-    np.testing.assert_array_equal(
-        D.detail(pattern, fov_deg=FOV_DEG), D.detail_edgestopping(pattern, fov_deg=FOV_DEG)
+    # Not bit-exact between two calls: the threaded blur's summation order varies, measured up to
+    # 2.4e-7 absolute on a 5833 cd/m² peak (one float32 ulp of the small values), hence a tolerance.
+    np.testing.assert_allclose(
+        D.detail(pattern, fov_deg=FOV_DEG), D.detail_edgestopping(pattern, fov_deg=FOV_DEG),
+        rtol=1e-6, atol=1e-9,
     )
-    np.testing.assert_array_equal(
+    np.testing.assert_allclose(
         D.detail(pattern, method="jensen2001", fov_deg=FOV_DEG, strength=0.5),
         D.detail_Jensen2001(pattern, fov_deg=FOV_DEG, strength=0.5),
+        rtol=1e-6, atol=1e-9,
     )
+    with pytest.raises(ValueError, match="edge-stopping"):
+        D.detail(pattern, method="bilateral", fov_deg=FOV_DEG)
 
 
 # --- the brute-force reference --------------------------------------------------------------------
@@ -182,26 +200,77 @@ def test_reference_impulse_below_one_level_literal():
     np.testing.assert_allclose(fast, out, atol=1e-6)
 
 
+# The scenes of bench/detail_validation.py: texture only or with 10:1, 4:1 and 3:1 edges, at the
+# validation image's 25.34 px/degree (σ0 = 2.82 px, 64²) and at 76 px/degree (σ0 = 8.46 px, 96²),
+# with each method's σ map. Measured worst per-pixel errors of the default fast blur (this
+# implementation, float32): 0.35, 0.35, 0.47, 0.46, 0.70, 0.39, 0.60, 0.46 % (in the order
+# texture/edges × 64²/96² × jensen2001/edge-stopping); with the previous linear split at √2 and
+# averaged σ² on the pyramid: 1.25, 1.25, 3.73, 2.22, 1.59, 2.62, 5.17, 2.13 %.
+SCENES = [(edges, size) for edges in (False, True) for size in (64, 96)]
+
+
+def scene_and_sigma(edges, size, method):
+    img = small_scene(size, size, edges=edges)
+    fov = FOV_DEG * 64 / WIDTH_PX if size == 64 else FOV_DEG * 96 / (3 * WIDTH_PX)
+    fn = {"jensen2001": D.detail_sigma_Jensen2001, "edge-stopping": D.detail_sigma_edgestopping}
+    return img, fn[method](img, fov_deg=fov)
+
+
 @pytest.mark.parametrize("method", ["jensen2001", "edge-stopping"])
-def test_fast_blur_matches_brute_force(method):
-    img = small_scene()
-    sigma_fn = {
-        "jensen2001": D.detail_sigma_Jensen2001,
-        "edge-stopping": D.detail_sigma_edgestopping,
-    }
-    fov = FOV_DEG * 64 / WIDTH_PX  # same pixels per degree as the validation image
-    sigma = sigma_fn[method](img, fov_deg=fov)
-    assert 2.5 < float(sigma.max()) < 3.0
+@pytest.mark.parametrize(("edges", "size"), SCENES)
+def test_fast_blur_matches_brute_force(edges, size, method):
+    # The issue's accuracy target: the default settings within 1 % of the brute-force reference,
+    # per pixel, on every pixel of these scenes (see worst_relative_error).
+    img, sigma = scene_and_sigma(edges, size, method)
+    assert (2.5 < float(sigma.max()) < 3.0) if size == 64 else (3.5 < float(sigma.max()) < 9.0)
     ref = D.blur_variable_gaussian_reference(img, sigma)
-    fine = D.blur_variable_gaussian(img, sigma, level_ratio=2**0.25)
-    default = D.blur_variable_gaussian(img, sigma)
-    rel_fine = np.abs(fine - ref) / np.abs(ref)
-    rel_default = np.abs(default - ref) / np.abs(ref)
-    # measured: fine 0.64 % / 0.82 %, default 1.6 % / 2.6 % (largest beside the 10:1 rectangle)
-    assert rel_fine.max() <= 0.01
-    assert rel_default.max() <= 0.03
-    assert np.abs(default - ref).max() <= 0.01 * np.abs(ref).max()
-    assert rel_fine.max() < rel_default.max()
+    err, left_out = worst_relative_error(D.blur_variable_gaussian(img, sigma), ref)
+    assert left_out == 0.0
+    assert err <= 0.008
+
+
+def test_finer_and_coarser_ladders():
+    # The default ratio 2^(1/4) against √2 (fewer levels): the coarser ladder is worse, the
+    # default within 1 %, on the scene with the largest error (edges, 64², jensen2001).
+    img, sigma = scene_and_sigma(True, 64, "jensen2001")
+    ref = D.blur_variable_gaussian_reference(img, sigma)
+    err_default, _ = worst_relative_error(D.blur_variable_gaussian(img, sigma), ref)
+    err_coarse, _ = worst_relative_error(D.blur_variable_gaussian(img, sigma, level_ratio=2**0.5), ref)
+    assert D.LEVEL_RATIO == pytest.approx(2**0.25)
+    assert err_default <= 0.01 < err_coarse
+
+
+def test_level_weights_sum_to_one_and_keep_the_variance():
+    plan = D._plan_levels(10.25, (2160, 3840), D.LEVEL_RATIO)
+    v = np.square(plan.sigma)
+    V = np.linspace(0.0, 10.25**2, 20001)
+    w = D._level_weights(plan, V)
+    np.testing.assert_allclose(w.sum(axis=0), 1.0, atol=1e-12)
+    np.testing.assert_allclose((w * v[:, None]).sum(axis=0), V, rtol=1e-12, atol=1e-12)
+    # quadratic intervals also keep Σ w v² = V² (the kernel's fourth moment); [0, 2] is linear
+    k = np.clip(np.searchsorted(v[: plan.n_real], V, side="right") - 1, 0, plan.n_real - 2)
+    quad = np.array(plan.quad)[k]
+    assert quad.any() and not quad[V < 2.0].any()
+    np.testing.assert_allclose((w * v[:, None] ** 2).sum(axis=0)[quad], V[quad] ** 2, rtol=1e-9)
+    # below √2 px: the identity and the √2 px level, weight σ²/2 (the reference's own family)
+    np.testing.assert_allclose(w[1][V <= 2.0], V[V <= 2.0] / 2.0, atol=1e-12)
+
+
+def test_plan_for_the_4k_chart():
+    # σ0 = 10.25 px (3840 px over 40°): √2 px · 2^(j/4) up to 9.51 px, then σ_max; the levels
+    # below 2.24 px (room for less than 0.75 coarse px² after the pyramid's 2 px²) at full
+    # resolution; the atoms from the first level of at least 3.5 px (4 px).
+    plan = D._plan_levels(10.25, (2160, 3840), D.LEVEL_RATIO)
+    sig = np.array(plan.sigma)
+    assert sig[plan.n_real - 1] == pytest.approx(10.25)
+    assert np.all(sig[2 : plan.n_real - 1] / sig[1 : plan.n_real - 2] == pytest.approx(2**0.25))
+    np.testing.assert_allclose(sig[: plan.n_fine], [0.0, 2**0.5, 2**0.75, 2.0])
+    assert sig[plan.first_atom] == pytest.approx(4.0)
+    assert list(plan.res) == sorted(plan.res) and max(plan.res) == 2
+    for k in range(len(sig)):  # every coarse level keeps room for its own blur
+        r = plan.res[k]
+        if r:
+            assert (sig[k] ** 2 - D._path_variance_px2(r)) / 4.0**r >= D._FIRST_COARSE_EXTRA
 
 
 # --- properties of the stage ----------------------------------------------------------------------

@@ -19,6 +19,12 @@ from nightpipe.stages.glare import (
 )
 
 
+@pytest.fixture(autouse=True)
+def _private_disk_cache(tmp_path_factory, monkeypatch):
+    """These tests keep the kernel decomposition cache out of ~/.cache (one folder per session)."""
+    monkeypatch.setenv("NIGHTPIPE_CACHE", str(tmp_path_factory.getbasetemp() / "nightpipe-cache"))
+
+
 def _fov_for_ppd(width_px: int, ppd: float) -> float:
     """Horizontal field of view giving ``ppd`` pixels per degree at the centre of a pinhole image."""
     focal_px = ppd * 180.0 / math.pi
@@ -306,3 +312,109 @@ def test_wide_kernel_uses_two_far_levels():
                                    ref.sum(axis=(0, 1), dtype=np.float64), rtol=rtol)
     np.testing.assert_allclose(fast.sum(axis=(0, 1), dtype=np.float64),
                                img.sum(axis=(0, 1), dtype=np.float64), rtol=1e-4)
+
+
+# --- the disk cache of the kernel decomposition --------------------------------------------------
+
+
+@pytest.fixture
+def fresh_caches(tmp_path, monkeypatch):
+    """An empty disk cache in tmp_path and empty in-memory caches."""
+    from nightpipe.stages import glare as G
+
+    monkeypatch.setenv(G.CACHE_ENV, str(tmp_path / "cache"))
+    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+    yield G, tmp_path / "cache"
+    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+
+
+def _two_stars():
+    img = _star_image(h=96, w=160, x=40, xyzv=(1.0, 2.0, 3.0, 4.0), background=1e-3)
+    img[60, 120] += np.float32(0.5)
+    return img, _fov_for_ppd(160, 12.0)
+
+
+def test_decomposition_is_cached_on_disk_and_reused(fresh_caches, monkeypatch):
+    G, folder = fresh_caches
+    img, fov = _two_stars()
+    built = glare(img, fov_deg=fov, psf="scotopic")
+    files = sorted(folder.glob("glare-split-*.npz"))
+    assert len(files) == 1
+    # a new process: empty memory caches, the kernel must not be rebuilt
+    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("kernel rebuilt despite the disk cache")
+
+    monkeypatch.setattr(G, "_split_kernel", no_build)
+    np.testing.assert_array_equal(glare(img, fov_deg=fov, psf="scotopic"), built)
+    # other parameters are other entries
+    monkeypatch.undo()
+    monkeypatch.setenv(G.CACHE_ENV, str(folder))
+    glare(img, fov_deg=fov, psf="scotopic", seed=1)
+    glare(img, fov_deg=fov, psf="photopic")
+    assert len(list(folder.glob("glare-split-*.npz"))) == 3
+
+
+def test_cached_and_uncached_results_are_identical(fresh_caches, monkeypatch):
+    G, folder = fresh_caches
+    img, fov = _two_stars()
+    monkeypatch.setenv(G.CACHE_ENV, "off")
+    assert G.cache_dir() is None
+    plain = glare(img, fov_deg=fov)
+    assert not folder.exists()
+    monkeypatch.setenv(G.CACHE_ENV, str(folder))
+    for cache in (G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+    glare(img, fov_deg=fov)  # builds and stores
+    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+    np.testing.assert_array_equal(glare(img, fov_deg=fov), plain)  # loaded
+
+
+def test_unwritable_or_corrupt_cache_falls_back(fresh_caches, monkeypatch):
+    G, folder = fresh_caches
+    img, fov = _two_stars()
+    blocker = folder.parent / "not_a_folder"
+    blocker.write_text("a file where the cache folder should be")
+    monkeypatch.setenv(G.CACHE_ENV, str(blocker))
+    out = glare(img, fov_deg=fov)  # cannot store: still works
+    assert np.isfinite(out).all() and blocker.is_file()
+    # a corrupt entry is ignored and replaced
+    monkeypatch.setenv(G.CACHE_ENV, str(folder))
+    for cache in (G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+    glare(img, fov_deg=fov)
+    (entry,) = folder.glob("glare-split-*.npz")
+    entry.write_bytes(b"not an npz file")
+    for cache in (G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+    np.testing.assert_array_equal(glare(img, fov_deg=fov), out)
+    assert entry.stat().st_size > 1000  # rewritten
+
+
+def test_cache_folder_default_and_override(monkeypatch, tmp_path):
+    from nightpipe.stages import glare as G
+
+    monkeypatch.delenv(G.CACHE_ENV, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert G.cache_dir() == tmp_path / ".cache" / "nightpipe"
+    monkeypatch.setenv(G.CACHE_ENV, str(tmp_path / "elsewhere"))
+    assert G.cache_dir() == tmp_path / "elsewhere"
+    for off in ("off", "none", "0"):
+        monkeypatch.setenv(G.CACHE_ENV, off)
+        assert G.cache_dir() is None
+
+
+def test_truncated_cache_entry_is_rebuilt(fresh_caches):
+    G, folder = fresh_caches
+    img, fov = _two_stars()
+    built = glare(img, fov_deg=fov)
+    (entry,) = folder.glob("glare-split-*.npz")
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])  # a torn write
+    for cache in (G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+    np.testing.assert_array_equal(glare(img, fov_deg=fov), built)
