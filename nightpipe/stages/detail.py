@@ -299,7 +299,12 @@ def _gradient(lnY: np.ndarray, ws: _Workspace) -> np.ndarray:
         cv2.subtract(lnY[-1:], lnY[-2:-1], dst=gy[-1:])
     else:
         gy.fill(0.0)
-    return cv2.magnitude(gx, gy, magnitude=gx)
+    # NOTE: not cv2.magnitude: its result depends on the arrays' memory alignment (SIMD and
+    # scalar paths round differently), which made the σ map differ from call to call.
+    cv2.multiply(gx, gx, dst=gx)
+    cv2.multiply(gy, gy, dst=gy)
+    cv2.add(gx, gy, dst=gx)
+    return cv2.sqrt(gx, dst=gx)
 
 
 def _gradient_scale(px_per_deg: float) -> float:

@@ -400,8 +400,8 @@ def _stellation_pattern(seed: int) -> np.ndarray:
     """
     ap = _aperture_Ritschel2009(seed)
     spec = cv2.dft(ap, flags=cv2.DFT_COMPLEX_OUTPUT)  # (N, N, 2) float32
-    power = cv2.magnitude(spec[:, :, 0], spec[:, :, 1])
-    power = np.fft.fftshift(cv2.multiply(power, power))
+    re, im = cv2.split(spec)
+    power = np.fft.fftshift(cv2.add(cv2.multiply(re, re), cv2.multiply(im, im)))
     n = _AP_N
     coords = np.arange(n, dtype=np.float32) - n / 2
     ring = (np.hypot(coords[:, None], coords[None, :]) + 0.5).astype(np.int32)

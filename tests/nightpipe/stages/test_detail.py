@@ -157,8 +157,7 @@ def test_half_resolution_distance_is_a_lower_bound(monkeypatch, pattern):
 
 
 def test_dispatcher_defaults_to_edge_stopping(pattern):
-    # Not bit-exact between two calls: the threaded blur's summation order varies, measured up to
-    # 2.4e-7 absolute on a 5833 cd/m² peak (one float32 ulp of the small values), hence a tolerance.
+    # Same maths through the dispatcher (bit-exactness between calls is tested separately below).
     np.testing.assert_allclose(
         D.detail(pattern, fov_deg=FOV_DEG), D.detail_edgestopping(pattern, fov_deg=FOV_DEG),
         rtol=1e-6, atol=1e-9,
@@ -341,6 +340,32 @@ def test_input_is_not_modified(pattern):
     D.blur_variable_gaussian(pattern, sigma)
     np.testing.assert_array_equal(pattern, before)
     np.testing.assert_array_equal(sigma, sigma_before)
+
+
+def test_gradient_does_not_depend_on_memory_alignment(pattern):
+    # The σ map took |∇ ln Y| with cv2.magnitude, whose SIMD and scalar paths round differently:
+    # the result depended on where the scratch buffers landed in memory, and the σ map (hence
+    # the stage) alternated between two values from one call to the next.
+    lnY = D._ln_smoothed_luminance(np.ascontiguousarray(pattern), D._Workspace()).copy()
+    ref = D._gradient(lnY, D._Workspace()).copy()
+    n = lnY.size
+    for sx in range(8):
+        for sy in range(8):
+            ws = D._Workspace()
+            for name, shift in (("gx", sx), ("gy", sy)):
+                ws._mem[(name, np.dtype(np.float32).str)] = np.empty(n + 16, np.float32)[shift:]
+            np.testing.assert_array_equal(D._gradient(lnY, ws), ref)
+
+
+def test_repeated_calls_give_the_same_bits(pattern):
+    img = small_scene(96, 128)
+    fov = FOV_DEG * 128 / (3 * WIDTH_PX)  # σ0 ≈ 8.5 px: fine levels, exact pushes and atoms
+    ref = [D.detail(pattern, fov_deg=FOV_DEG), D.detail(img, method="jensen2001", fov_deg=fov)]
+    for k in range(4):
+        pad = np.empty(1000 + 7 * k, np.float32)  # moves later allocations around
+        np.testing.assert_array_equal(D.detail(pattern, fov_deg=FOV_DEG), ref[0])
+        np.testing.assert_array_equal(D.detail(img, method="jensen2001", fov_deg=fov), ref[1])
+        del pad
 
 
 def test_strips_give_the_same_result(monkeypatch):
