@@ -289,7 +289,7 @@ def _single_scatter_fluxes(tau_grid, mu0, omega, g, back_g, back_weight):
         cth = s0 * s[:, None] * cos_az[None, :] + sign * mu0 * mu[:, None]
         P = _phase(cth, g, back_g, back_weight).mean(axis=1)          # azimuthal mean, (48,)
         L = single_scatter_slab(tau_grid[:, None], mu[None, :], mu0, 1.0, transmitted=transmitted,
-                                omega=omega, g=0.0)                   # P = 1 placeholder, (T, 48)
+                                omega=omega, g=0.0)                   # with unit phase (P applied next), (T, 48)
         flux = 2.0 * np.pi * (L * P[None, :] * mu[None, :]) @ wmu
         out.append(flux / mu0)
     return out[0], out[1]
