@@ -596,7 +596,7 @@ def _gaussian_kernel(sigma: float) -> np.ndarray:
 class _Plan:
     """The levels of the fast blur and how each one is computed (see blur_variable_gaussian)."""
 
-    sigma: tuple  #: σ (px) of each level, ascending; [0] = 0 is the identity; the last may be a phantom
+    sigma: tuple  #: σ (px) of each level, ascending; [0] = 0 is the identity; last: maybe a phantom
     res: tuple  #: pyramid resolution (pixel size 2^res) each level is blurred at
     quad: tuple  #: per interval k between real levels k and k + 1: quadratic weights (else linear)
     n_real: int  #: levels [0, n_real) are real, the top one is σ_max; a level beyond is a phantom
@@ -650,7 +650,8 @@ def _plan_levels(sigma_max_px: float, shape, level_ratio: float) -> _Plan:
     quad = tuple(
         k >= 1 and k + 2 < L and not any(k < b <= k + 2 for b in bounds) for k in range(n_real - 1)
     )
-    reach = _kernel_radius(lv[1]) + sum(_kernel_radius(math.sqrt(v[j] - v[j - 1])) for j in range(2, F))
+    steps = [math.sqrt(v[j] - v[j - 1]) for j in range(2, F)]
+    reach = _kernel_radius(lv[1]) + sum(_kernel_radius(step) for step in steps)
     halo = (max(reach, 2) + 1) & ~1
     margin = halo
     for k in range(F, L):  # everything a coarse level spreads, plus the pyramid's own reach
@@ -903,7 +904,8 @@ def _atom_pass(plan, r, P, mom, ws, spare=()):
     b = max(j for j in range(L) if plan.res[j] == r)
     coarser = b + 1 < L
     vtop = v[plan.n_real - 1]
-    lo = v[plan.first_atom] / vtop if r == 1 else v[min(j for j in range(L) if plan.res[j] == r)] / vtop
+    bottom = plan.first_atom if r == 1 else min(j for j in range(L) if plan.res[j] == r)
+    lo = v[bottom] / vtop  # the atoms there lie at or above this level
     N = _LUT_SIZE
     table = _level_weights(plan, np.linspace(0.0, vtop, N))
     rows = [table[j] for j in here] + ([table[b + 1:].sum(axis=0)] if coarser else [])
@@ -1087,7 +1089,8 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
         blk[:, :Wc] = _canvas_rows(S, y0, y1, M)
         lowest = blk.reshape(y1 - y0, ntx, T).min(axis=(0, 2))
         fine_tiles += [(ty, int(tx)) for tx in np.flatnonzero(lowest < s_fine)]
-        low_tiles += [(ty, int(tx)) for tx in np.flatnonzero((lowest < s_low) & (lowest < math.inf))]
+        low = (lowest < s_low) & (lowest < math.inf)
+        low_tiles += [(ty, int(tx)) for tx in np.flatnonzero(low)]
 
     table = _level_weights(plan, np.linspace(0.0, top, _LUT_SIZE) ** 2)  # over σ
     scale = (_LUT_SIZE - 1) / top

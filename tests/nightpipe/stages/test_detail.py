@@ -234,7 +234,8 @@ def test_finer_and_coarser_ladders():
     img, sigma = scene_and_sigma(True, 64, "jensen2001")
     ref = D.blur_variable_gaussian_reference(img, sigma)
     err_default, _ = worst_relative_error(D.blur_variable_gaussian(img, sigma), ref)
-    err_coarse, _ = worst_relative_error(D.blur_variable_gaussian(img, sigma, level_ratio=2**0.5), ref)
+    coarse = D.blur_variable_gaussian(img, sigma, level_ratio=2**0.5)
+    err_coarse, _ = worst_relative_error(coarse, ref)
     assert D.LEVEL_RATIO == pytest.approx(2**0.25)
     assert err_default <= 0.01 < err_coarse
 
