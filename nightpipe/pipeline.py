@@ -114,41 +114,26 @@ def grade_file(
                 f"assuming {DEFAULT_FOV_DEG:g}°"
             )
     result = g.run(img.xyzv, fov_deg=fov_deg, progress=progress)
-    out = result.output
     history = g.to_json()
+    # One write node: OUT. Several (a branching graph): OUT's stem + "." + the write node's id.
+    if len(result.outputs) == 1:
+        targets = {output_path: next(iter(result.outputs.values()))}
+    else:
+        p = Path(output_path)
+        targets = {str(p.with_name(f"{p.stem}.{nid}{p.suffix}")): arr for nid, arr in result.outputs.items()}
+        if no_clobber:
+            for t in targets:
+                if Path(t).exists():
+                    raise io.ImageIOError(f"{t}: output exists and --no-clobber was given")
 
     t0 = time.perf_counter()
-    if display_out:
-        if out.ndim == 3 and out.shape[2] == 4:
-            from .stages.display import display_encode
-
-            warnings.append("graph has no display node: encoding for sRGB")
-            out = display_encode(out)
-        warnings += io.write_display(output_path, out, like=img, force=force)
-    else:
-        attrs = {"nightpipe:graph": g.name, "nightpipe:version": __version__}
-        out_nits = None
-        if any(n.op == "ward" and n.enabled for n in g.nodes):
-            out_nits = 1.0  # display-relative: the input's cd/m² scale no longer applies
-            attrs["nightpipe:units"] = "display-relative (1.0 = L_dmax)"
-            ward = next(n for n in g.nodes if n.op == "ward" and n.enabled)
-            attrs["nightpipe:ldmax"] = float(ward.resolved_params()["ldmax"])
-        warnings += io.write_exr(
-            output_path,
-            out,
-            like=img,
-            dtype=dtype,
-            compression=compression,
-            history=history,
-            force=force,
-            out_colorspace=out_colorspace,
-            attributes=attrs,
-            nits=out_nits,
-        )
+    for target, out in targets.items():
+        warnings += _write_output(io, target, out, img, g, display_out, history, dtype, compression,
+                                  force, out_colorspace)
     t_write = time.perf_counter() - t0
     return GradeReport(
         input=input_path,
-        output=output_path,
+        output=", ".join(targets),
         fov_deg=float(fov_deg),
         L_wa_cd_m2=result.context.L_wa_cd_m2,
         seconds=time.perf_counter() - t_start,
@@ -158,6 +143,27 @@ def grade_file(
         read_seconds=t_read,
         write_seconds=t_write,
     )
+
+
+def _write_output(io, path, out, img, g, display_out, history, dtype, compression, force, out_colorspace):
+    """Write one graph output (display-encoded or scene-linear EXR); returns warnings."""
+    if display_out:
+        warnings = []
+        if out.ndim == 3 and out.shape[2] == 4:
+            from .stages.display import display_encode
+
+            warnings.append("graph has no display node: encoding for sRGB")
+            out = display_encode(out)
+        return warnings + io.write_display(path, out, like=img, force=force)
+    attrs = {"nightpipe:graph": g.name, "nightpipe:version": __version__}
+    out_nits = None
+    if any(n.op == "ward" and n.enabled for n in g.nodes):
+        out_nits = 1.0  # display-relative: the input's cd/m² scale no longer applies
+        attrs["nightpipe:units"] = "display-relative (1.0 = L_dmax)"
+        ward = next(n for n in g.nodes if n.op == "ward" and n.enabled)
+        attrs["nightpipe:ldmax"] = float(ward.resolved_params()["ldmax"])
+    return io.write_exr(path, out, like=img, dtype=dtype, compression=compression, history=history,
+                        force=force, out_colorspace=out_colorspace, attributes=attrs, nits=out_nits)
 
 
 _HASHES = re.compile(r"#+")

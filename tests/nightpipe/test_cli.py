@@ -163,3 +163,16 @@ def test_fisheye_fov_is_converted_to_the_pinhole_equivalent(tmp_path, capsys):
     code, _, err = run(["grade", str(src), "-o", str(tmp_path / "o.png"), "--stats"], capsys)
     assert code == 0, err
     assert "115.0°" in err
+
+
+def test_branching_graph_writes_one_file_per_write_node(tmp_path, capsys):
+    from pathlib import Path
+
+    src = tmp_path / "in.exr"
+    write_chart(src)
+    graph = Path(__file__).resolve().parents[2] / "examples" / "graphs" / "preview_branches.json"
+    code, _, err = run(["grade", str(src), "--graph", str(graph), "-o", str(tmp_path / "look.exr")], capsys)
+    assert code == 0, err
+    full = io.read_image(str(tmp_path / "look.full.exr")).xyzv
+    half = io.read_image(str(tmp_path / "look.half.exr")).xyzv
+    assert not np.allclose(full, half) and not (tmp_path / "look.exr").exists()
