@@ -42,7 +42,8 @@ def adaptation_luminance_logaverage(Y_cd_m2) -> float:
     good = Y[np.isfinite(Y) & (Y > 0)]
     if good.size == 0:
         return L_WA_FLOOR_CD_M2
-    return float(np.exp(np.mean(np.log(good.astype(np.float64)))))
+    # float32 logs, float64 accumulation: no float64 copy of a 4K frame on the grade's hot path.
+    return float(np.exp(np.mean(np.log(good), dtype=np.float64)))
 
 
 def scale_factor_Ward1994(L_wa_cd_m2, L_dmax_cd_m2=L_DMAX_DEFAULT_CD_M2):
