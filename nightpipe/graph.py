@@ -143,6 +143,7 @@ class OpSpec:
     context: tuple[str, ...] = ()  # keys of Context passed as keywords (e.g. fov_deg)
     n_inputs: int = 1
     produces: str = "xyzv"  # "xyzv" or "display"
+    in_place: bool = False  # run accepts out= and may be handed its input as out
 
 
 def _p(name, type_, default, kwarg=None, doc="", **kw) -> ParamSpec:
@@ -195,6 +196,7 @@ def _ops() -> dict[str, OpSpec]:
                 "yb": _p("yb", "float", 0.25, doc="y of the scotopic blue", minimum=0.0, maximum=1.0),
             },
             "Mesopic blue shift (Jensen et al. 2001 §3.1).",
+            in_place=True,
         ),
         OpSpec(
             "detail",
@@ -234,6 +236,7 @@ def _ops() -> dict[str, OpSpec]:
             },
             "Ward 1994 contrast-based scale factor (Jensen et al. 2001 §3.4).",
             context=("L_wa_cd_m2",),
+            in_place=True,
         ),
         OpSpec(
             "display",
@@ -447,6 +450,7 @@ class Graph:
         cache: dict | None = None,
         progress: Callable[[str], None] | None = None,
         keep_results: bool = True,
+        consume_input: bool = False,
     ) -> "RunResult":
         """Run the graph on an absolute XYZV array.
 
@@ -465,7 +469,12 @@ class Graph:
             Keep every node's result in ``RunResult.results`` (default). False keeps only the
             outputs and lets each intermediate go as soon as the nodes that read it (or would reuse
             it by content hash) have run: on a 4K frame that is several 133 MB arrays less at the
-            peak, which is what ``nightpipe grade`` uses.
+            peak, which is what ``nightpipe grade`` uses. Per-pixel stages (blue shift, Ward) then
+            also write over an intermediate that nothing else reads any more.
+        consume_input : bool
+            With ``keep_results=False``: the caller hands ``xyzv`` over (keeps no reference it
+            will read), so a per-pixel stage may write over it too. Default False: ``xyzv`` is
+            not modified.
 
         Returns
         -------
@@ -502,7 +511,20 @@ class Graph:
         # Without keep_results the input goes too once the last read node has run (the caller may
         # have handed over its only reference).
         pixels, reads_left = [src], sum(1 for n in order if n.spec().name == "read")
+        input_id = id(src) if not consume_input else None
         del src, xyzv
+
+        def writable(i: str) -> bool:
+            """Whether a stage may write over the result of node i: nothing else will read it
+            (not another node, not a cache hit, not an output, no other node's result is the same
+            array), it is not the caller's input unless handed over, and it is a plain array."""
+            x = results[i]
+            return (not keep_results and not shared_cache and uses[hashes[i]] == 1
+                    and hashes[i] not in final and not any(p is x for p in pixels)
+                    and id(x) != input_id and sum(r is x for r in results.values()) == 1
+                    and isinstance(x, np.ndarray) and x.dtype == np.float32
+                    and x.flags["C_CONTIGUOUS"] and x.flags["WRITEABLE"] and x.ndim == 3)
+
         for n in order:
             spec = n.spec()
             params = n.resolved_params()
@@ -528,6 +550,8 @@ class Graph:
                         kwargs["context_L_wa_cd_m2"] = val
                     else:
                         kwargs[key] = val
+                if spec.in_place and writable(n.inputs[0]):
+                    kwargs["out"] = results[n.inputs[0]]
                 out = spec.run(results[n.inputs[0]], **kwargs)
                 cache[h] = out
             dt = time.perf_counter() - t0

@@ -42,6 +42,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 import OpenImageIO as oiio
 
@@ -336,6 +337,25 @@ def _spec_dtype(spec: oiio.ImageSpec, indices: Sequence[int]) -> str:
     return "half" if all(t.basetype in small for t in used) else "float"
 
 
+def _all_channels(spec: oiio.ImageSpec, basetype) -> bool:
+    """Whether every channel of ``spec`` is stored as ``basetype`` (e.g. oiio.HALF)."""
+    formats = spec.channelformats or ()
+    return all(t.basetype == basetype for t in (formats or (spec.format,)))
+
+
+def _cast_pixels(pixels: np.ndarray, dtype) -> np.ndarray:
+    """float16 ⇄ float32 copy of ``pixels``, bit for bit what numpy's cast gives (round to nearest
+    even; ±inf, NaN and −0 kept), by OpenCV (vectorised and multi-threaded, several times faster
+    than numpy's cast on a 4K frame)."""
+    flat = pixels.reshape(pixels.shape[0], -1) if pixels.ndim > 1 else pixels.reshape(1, -1)
+    if flat.size == 0 or not flat.flags["C_CONTIGUOUS"]:
+        return pixels.astype(dtype)
+    out = np.empty(pixels.shape, dtype)
+    depth = cv2.CV_16F if np.dtype(dtype) == np.float16 else cv2.CV_32F
+    cv2.multiply(flat, 1.0, dst=out.reshape(flat.shape), dtype=depth)  # × 1 keeps −0 and NaN
+    return out
+
+
 def _is_integer_format(spec: oiio.ImageSpec, indices: Sequence[int]) -> bool:
     formats = spec.channelformats or ()
     used = [formats[i] if formats else spec.format for i in indices]
@@ -500,7 +520,12 @@ def read_image(
             raise ImageIOError(f"{path}: volume images (depth {spec.depth}) are not supported")
         if not inp.seek_subimage(k, 0):
             raise ImageIOError(f"{path}: cannot seek to part {k}: {inp.geterror()}")
-        pixels = inp.read_image(k, 0, 0, spec.nchannels, "float")
+        # An all-half file is read as half and widened here: OIIO's own conversion to float is
+        # single-threaded and writes twice the fresh memory (measured on a 4K XYZV frame).
+        all_half = _all_channels(spec, oiio.HALF)
+        pixels = inp.read_image(k, 0, 0, spec.nchannels, "half" if all_half else "float")
+        if pixels is not None and all_half:
+            pixels = _cast_pixels(np.asarray(pixels), np.float32)
         if pixels is None:
             reason = inp.geterror().strip() or oiio.geterror().strip() or "read failed"
             raise ImageIOError(f"{path}: cannot read pixels: {reason}")
@@ -733,6 +758,8 @@ def _oiio_write(path: str, tmp: str, spec: oiio.ImageSpec, pixels: np.ndarray) -
     try:
         if not out.open(tmp, spec):
             raise ImageIOError(f"{path}: cannot open for writing: {out.geterror().strip()}")
+        if spec.format.basetype == oiio.HALF and pixels.dtype == np.float32:
+            pixels = _cast_pixels(pixels, np.float16)  # OIIO's own conversion: single-threaded
         if not out.write_image(pixels):
             raise ImageIOError(f"{path}: write failed: {out.geterror().strip()}")
     finally:

@@ -121,7 +121,8 @@ def grade_file(
                 f"{input_path}: no field of view given (--fov) and no nightpipe:fov attribute; "
                 f"assuming {DEFAULT_FOV_DEG:g}°"
             )
-    result = g.run(_take_pixels(img), fov_deg=fov_deg, progress=progress, keep_results=False)
+    result = g.run(_take_pixels(img), fov_deg=fov_deg, progress=progress, keep_results=False,
+                   consume_input=True)
     history = g.to_json()
     # One write node: OUT. Several (a branching graph): OUT's stem + "." + the write node's id.
     if len(result.outputs) == 1:

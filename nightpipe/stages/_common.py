@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_xyzv", "pixels_per_degree", "luminance"]
+__all__ = ["as_xyzv", "check_out", "pixels_per_degree", "luminance"]
 
 
 def as_xyzv(xyzv, name: str = "xyzv") -> np.ndarray:
@@ -21,6 +21,16 @@ def as_xyzv(xyzv, name: str = "xyzv") -> np.ndarray:
     if arr.dtype != np.float32:
         arr = arr.astype(np.float32)
     return arr
+
+
+def check_out(out, shape) -> None:
+    """Raise ValueError unless ``out`` can receive a stage's result of ``shape``: a writeable,
+    C-contiguous float32 ndarray of that shape."""
+    if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.shape == tuple(shape)
+            and out.flags["C_CONTIGUOUS"] and out.flags["WRITEABLE"]):
+        got = (f"{out.dtype} {out.shape}" if isinstance(out, np.ndarray) else type(out).__name__)
+        raise ValueError(f"out must be a writeable C-contiguous float32 array of shape "
+                         f"{tuple(shape)}, got {got}")
 
 
 def pixels_per_degree(width_px: int, fov_deg: float) -> float:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import as_xyzv
+from ._common import as_xyzv, check_out
 
 __all__ = [
     "LOG10_Y_SCOTOPIC",
@@ -66,6 +66,7 @@ def blueshift_Jensen2001(
     strength: float = 1.0,
     xb: float = XY_NIGHT_BLUE[0],
     yb: float = XY_NIGHT_BLUE[1],
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Apply the mesopic blue shift of Jensen et al. 2001 §3.1 to an XYZV image.
 
@@ -78,11 +79,14 @@ def blueshift_Jensen2001(
         multiplied by ``strength`` (Stellarium's users call the full effect "acid blue").
     xb, yb : float
         Chromaticity of the scotopic blue, default (0.25, 0.25) (§3.1).
+    out : ndarray, optional
+        float32 C-contiguous array of the input's shape to write the result into (it may be the
+        input itself: each band of rows is read before it is written); default a new array.
 
     Returns
     -------
     ndarray, float32 (H, W, 4)
-        Shifted X, Y, Z; V passes through unchanged.
+        ``out`` if given. Shifted X, Y, Z; V passes through unchanged.
 
     Notes
     -----
@@ -95,7 +99,10 @@ def blueshift_Jensen2001(
     if not (0.0 < xb < 1.0 and 0.0 < yb < 1.0 and xb + yb < 1.0):
         raise ValueError(f"blueshift: (xb, yb) = ({xb}, {yb}) is not a valid chromaticity")
     src = as_xyzv(xyzv)
-    out = np.empty(src.shape, dtype=np.float32)
+    if out is None:
+        out = np.empty(src.shape, dtype=np.float32)
+    else:
+        check_out(out, src.shape)
     _parallel_rows(lambda a, b: _blueshift_rows(src[a:b], out[a:b], strength, xb, yb), src.shape[0],
                    src.shape[1])
     return out

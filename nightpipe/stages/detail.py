@@ -244,6 +244,19 @@ def _check_params(fov_deg, sigma0_deg, g_strong_decades_per_deg, strength, clear
     return fov, sigma0, g_strong, s, clearance
 
 
+def _zeros(shape) -> np.ndarray:
+    """float32 zeros for an accumulator, written at once.
+
+    # NOTE: not np.zeros: for fresh memory calloc skips the writes, the first read of each page
+    # (the accumulator's first add) maps the shared zero page and the first write then replaces it,
+    # which flushes the TLB of every CPU running the process. On the VMs measured here those
+    # flushes were a third of a 4K grade's CPU time.
+    """
+    a = np.empty(shape, np.float32)
+    a.fill(0.0)
+    return a
+
+
 class _Workspace:
     """Scratch memory reused within one call.
 
@@ -1114,7 +1127,7 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
         of the whole canvas), then the low pixels' pushes (their exact levels; their part taken
         out of the atoms')."""
         P = mom = None
-        exact = {j: np.zeros((h2, w2, 4), np.float32) for j in range(F, F + n_exact)}
+        exact = {j: _zeros((h2, w2, 4)) for j in range(F, F + n_exact)}
         targets = [(exact[j], cv2.add) for j in range(F, F + n_exact)]
         if atoms:
             P, mom = _dense_push(src, S, plan, ws)
@@ -1135,7 +1148,7 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     # share no output (cv2 releases the GIL; each thread has its own scratch).
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         coarse_side = pool.submit(pushes, _Workspace()) if coarse else None
-        out = np.zeros((H, W, 4), np.float32)
+        out = _zeros((H, W, 4))
         kernels = {1: _gaussian_kernel(lv[1])}
         kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
         luts = _luts(table[:F])

@@ -13,9 +13,11 @@ Display luminance ``L_d = m · L_w`` with
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ._common import as_xyzv
+from ._common import as_xyzv, check_out
 
 __all__ = [
     "L_DMAX_DEFAULT_CD_M2",
@@ -38,12 +40,34 @@ def adaptation_luminance_logaverage(Y_cd_m2) -> float:
     Zero, negative and non-finite pixels are left out (a star field is mostly black; a zero would
     send the log-average to 0). An image with no positive pixel gives :data:`L_WA_FLOOR_CD_M2`.
     """
-    Y = np.asarray(Y_cd_m2, dtype=np.float32).reshape(-1)
-    good = Y[np.isfinite(Y) & (Y > 0)]
-    if good.size == 0:
+    Y = np.asarray(Y_cd_m2)
+    if Y.ndim != 2:
+        Y = Y.reshape(1, -1)
+    # Bands of rows on two threads, float32 logs with float64 sums: no frame-sized temporaries
+    # (on a 4K frame the one-shot version's four of them cost more than the arithmetic).
+    rows = max(1, _LOGAVG_BAND_PX // max(1, Y.shape[1]))
+    bands = [(a, min(a + rows, Y.shape[0])) for a in range(0, Y.shape[0], rows)]
+
+    def band(ab):
+        y = np.asarray(Y[ab[0]:ab[1]], dtype=np.float32)
+        good = y[np.isfinite(y) & (y > 0)]
+        return float(np.log(good).sum(dtype=np.float64)), good.size
+
+    if len(bands) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            parts = list(ex.map(band, bands))
+    else:
+        parts = [band(b) for b in bands]
+    count = sum(n for _, n in parts)
+    if count == 0:
         return L_WA_FLOOR_CD_M2
-    # float32 logs, float64 accumulation: no float64 copy of a 4K frame on the grade's hot path.
-    return float(np.exp(np.mean(np.log(good), dtype=np.float64)))
+    return float(np.exp(math.fsum(s for s, _ in parts) / count))
+
+
+#: Pixels per band of the log-average (cache-sized).
+_LOGAVG_BAND_PX = 2**16
 
 
 def scale_factor_Ward1994(L_wa_cd_m2, L_dmax_cd_m2=L_DMAX_DEFAULT_CD_M2):
@@ -68,6 +92,7 @@ def tonemap_Ward1994(
     *,
     L_dmax_cd_m2: float = L_DMAX_DEFAULT_CD_M2,
     L_wa_cd_m2: float | None = None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Scale an absolute XYZV image to display-relative values with Ward's factor.
 
@@ -80,18 +105,25 @@ def tonemap_Ward1994(
     L_wa_cd_m2 : float, optional
         World adaptation luminance; default the log-average of Y
         (:func:`adaptation_luminance_logaverage`).
+    out : ndarray, optional
+        float32 C-contiguous array of the input's shape to write the result into (it may be the
+        input itself); default a new array.
 
     Returns
     -------
     ndarray, float32 (H, W, 4)
-        ``xyzv · m / L_dmax``: display-relative XYZ (Y = 1 is the display's white) and V scaled alike.
+        ``out`` if given; ``xyzv · m / L_dmax``: display-relative XYZ (Y = 1 is the display's white) and V scaled alike.
         Values above 1 clip on the display; count them with :func:`clipped_pixel_count`.
     """
     src = as_xyzv(xyzv)
     if L_wa_cd_m2 is None:
         L_wa_cd_m2 = adaptation_luminance_logaverage(src[..., 1])
     m = scale_factor_Ward1994(L_wa_cd_m2, L_dmax_cd_m2)
-    return (src * np.float32(m / L_dmax_cd_m2)).astype(np.float32, copy=False)
+    if out is None:
+        return (src * np.float32(m / L_dmax_cd_m2)).astype(np.float32, copy=False)
+    check_out(out, src.shape)
+    np.multiply(src, np.float32(m / L_dmax_cd_m2), out=out)
+    return out
 
 
 def clipped_pixel_count(display_relative_xyzv) -> int:

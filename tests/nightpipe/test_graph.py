@@ -197,3 +197,35 @@ def test_keep_results_false_releases_the_input_when_the_caller_hands_it_over():
     assert ref() is None  # nothing in the run or its result holds the input
     assert r.output.shape == (12, 16, 4)
     assert seen[0] == ("blueshift", True)
+
+
+def test_per_pixel_stages_write_over_intermediates_only_when_nothing_else_reads_them():
+    x = img(7)
+    before = x.copy()
+    full = _branches().run(x, fov_deg=30)
+    # keep_results=False, input not handed over: the caller's array is left alone
+    lean = _branches().run(x, fov_deg=30, keep_results=False)
+    np.testing.assert_array_equal(x, before)
+    for k in full.outputs:
+        np.testing.assert_array_equal(lean.outputs[k], full.outputs[k])
+    # a chain with the input handed over: blueshift writes over the input, ward over blueshift's
+    # result (one array all the way), and the output is the one of an ordinary run
+    ref = chain_graph(["blueshift", "ward"]).run(before.copy(), fov_deg=30).output
+    y = before.copy()
+    r = chain_graph(["blueshift", "ward"]).run(y, fov_deg=30, keep_results=False,
+                                               consume_input=True)
+    assert r.output is y
+    np.testing.assert_array_equal(r.output, ref)
+    # a branch that still reads the input keeps the per-pixel stage off it
+    g = validate_graph_dict({"nightpipe_graph": 1, "nodes": [
+        {"id": "in", "op": "read"},
+        {"id": "b", "op": "blueshift", "inputs": ["in"]},
+        {"id": "w", "op": "ward", "inputs": ["in"], "params": {"ldmax": 50}},
+        {"id": "o1", "op": "write", "inputs": ["b"]},
+        {"id": "o2", "op": "write", "inputs": ["w"]}]})
+    want = g.run(before.copy(), fov_deg=30)
+    z = before.copy()
+    got = g.run(z, fov_deg=30, keep_results=False, consume_input=True)
+    for k in want.outputs:
+        np.testing.assert_array_equal(got.outputs[k], want.outputs[k])
+    assert sum(o is z for o in got.outputs.values()) <= 1

@@ -659,3 +659,43 @@ def test_write_exr_rejects_other_extensions(tmp_path):
     with pytest.raises(nio.ImageIOError, match="write_display"):
         nio.write_exr(tmp_path / "x.png", xyzv)
     assert os.listdir(tmp_path) == []
+
+
+def _specials(shape, seed):
+    rng = np.random.default_rng(seed)
+    x = (rng.standard_normal(shape) * 10.0 ** rng.uniform(-9, 6, shape)).astype(np.float32)
+    x.reshape(-1)[:9] = [np.inf, -np.inf, np.nan, 1e6, 65519.0, 65520.0, 6e-8, -0.0, 2.0**-25]
+    return x
+
+
+def test_half_casts_are_bit_for_bit_numpys():
+    x = _specials((33, 47, 4), 1)
+    h = nio._cast_pixels(x, np.float16)
+    with np.errstate(over="ignore"):
+        np.testing.assert_array_equal(h.view(np.uint16), x.astype(np.float16).view(np.uint16))
+    back = nio._cast_pixels(h, np.float32)
+    np.testing.assert_array_equal(back.view(np.uint32), h.astype(np.float32).view(np.uint32))
+
+
+def test_half_write_and_read_match_oiios_own_conversions(tmp_path):
+    x = _specials((37, 53, 4), 2)
+    nio.write_xyzv_exr(tmp_path / "ours.exr", x, dtype="half")
+    spec = oiio.ImageSpec(53, 37, 4, oiio.HALF)
+    spec.channelnames = ("X", "Y", "Z", "V")
+    out = oiio.ImageOutput.create(str(tmp_path / "oiio.exr"))
+    out.open(str(tmp_path / "oiio.exr"), spec)
+    out.write_image(x)  # float32 handed to OIIO: its conversion to half
+    out.close()
+
+    def raw(p, fmt):
+        inp = oiio.ImageInput.open(str(p))
+        px = inp.read_image(0, 0, 0, 4, fmt)
+        inp.close()
+        return px
+
+    np.testing.assert_array_equal(raw(tmp_path / "ours.exr", "half").view(np.uint16),
+                                  raw(tmp_path / "oiio.exr", "half").view(np.uint16))
+    got = nio.read_image(tmp_path / "oiio.exr").xyzv
+    assert got.dtype == np.float32 and got.flags["C_CONTIGUOUS"]
+    np.testing.assert_array_equal(got.view(np.uint32),
+                                  np.asarray(raw(tmp_path / "oiio.exr", "float")).view(np.uint32))

@@ -102,3 +102,17 @@ def test_result_does_not_depend_on_the_banding(monkeypatch):
     monkeypatch.setattr(bs, "_BAND_PX", 257 * 3)  # 100 bands of 3 rows on two threads
     banded = bs.blueshift_Jensen2001(x)
     assert np.array_equal(whole.view(np.uint32), banded.view(np.uint32))
+
+
+def test_out_may_be_the_input_across_bands():
+    rng = np.random.default_rng(8)
+    x = (10.0 ** rng.uniform(-5, 2, (70, 2000, 4))).astype(np.float32)  # several 2^16-px bands
+    x[0, :5] = [0.0, 0.0, 0.0, 0.0]
+    want = blueshift_Jensen2001(x, strength=0.7)
+    y = x.copy()
+    assert blueshift_Jensen2001(y, strength=0.7, out=y) is y
+    np.testing.assert_array_equal(y, want)
+    z = np.empty_like(x)
+    assert blueshift_Jensen2001(x, out=z) is z
+    with pytest.raises(ValueError, match="out must be"):
+        blueshift_Jensen2001(x, out=np.empty((70, 2000, 4), np.float32)[:, ::2])

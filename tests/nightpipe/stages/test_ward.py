@@ -65,3 +65,31 @@ def test_clip_count():
 def test_bad_parameters(kw):
     with pytest.raises(ValueError):
         tonemap_Ward1994(np.ones((2, 2, 4), np.float32), **kw)
+
+
+def test_logaverage_over_bands_matches_the_one_shot_formula():
+    rng = np.random.default_rng(3)
+    Y = (10.0 ** rng.uniform(-6, 3, (300, 700))).astype(np.float32)  # several bands
+    Y[::7, ::5] = 0.0
+    Y[1::11, ::3] = -1.0
+    Y[2, :9] = np.nan
+    Y[3, :4] = np.inf
+    good = Y[np.isfinite(Y) & (Y > 0)].astype(np.float64)
+    want = float(np.exp(np.mean(np.log(good))))
+    assert adaptation_luminance_logaverage(Y) == pytest.approx(want, rel=1e-6)
+    img = np.zeros((300, 700, 4), np.float32)
+    img[..., 1] = Y
+    assert adaptation_luminance_logaverage(img[..., 1]) == pytest.approx(want, rel=1e-6)
+
+
+def test_out_may_be_the_input():
+    from nightpipe.stages.ward import tonemap_Ward1994
+
+    rng = np.random.default_rng(4)
+    x = (10.0 ** rng.uniform(-4, 1, (40, 50, 4))).astype(np.float32)
+    want = tonemap_Ward1994(x, L_wa_cd_m2=0.02)
+    y = x.copy()
+    assert tonemap_Ward1994(y, L_wa_cd_m2=0.02, out=y) is y
+    np.testing.assert_array_equal(y, want)
+    with pytest.raises(ValueError, match="out must be"):
+        tonemap_Ward1994(x, L_wa_cd_m2=0.02, out=np.empty((40, 50, 4), np.float64))
