@@ -887,10 +887,65 @@ def _split_cached(key):
     return split
 
 
+#: Kernel spectra kept in the disk cache (the newest; each 4K frame size takes about 60 MB).
+_MAX_SPECTRA_FILES = 8
+
+
+def _spectra_path(key, level: int, shape) -> Path | None:
+    folder = cache_dir()
+    if folder is None:
+        return None
+    ident = f"glare-spectra|{key!r}|{level}|{tuple(shape)}|{_code_version()}"
+    return folder / f"glare-spectra-{hashlib.sha256(ident.encode()).hexdigest()[:32]}.npy"
+
+
+def _load_spectra(path: Path | None, shape):
+    """The stored spectra, memory-mapped read-only (no copy: the pages come from the file
+    cache), or None when absent or unreadable. The name holds the digest of the key, the grid and
+    the code; writes are atomic, so a file of the right shape is the one that was stored."""
+    if path is None or not path.is_file():
+        return None
+    try:
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if arr.dtype != np.float32 or arr.shape != (4,) + tuple(shape) or not arr.flags["C_CONTIGUOUS"]:
+        return None
+    return arr
+
+
+def _save_spectra(path: Path | None, spectra: np.ndarray) -> None:
+    """Store spectra atomically and keep only the newest _MAX_SPECTRA_FILES; an unwritable cache
+    is skipped."""
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".glare-spectra-", suffix=".npy", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.save(fh, spectra, allow_pickle=False)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+        old = sorted(path.parent.glob("glare-spectra-*.npy"), key=lambda p: p.stat().st_mtime)
+        for stale in old[:-_MAX_SPECTRA_FILES]:
+            if stale != path:
+                stale.unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
 @functools.lru_cache(maxsize=2)
 def _spectra_cached(key, level: int, shape):
     """The four channels' kernel spectra of a far level on the DFT grid ``shape``, stacked
-    (4, shape[0], shape[1]) float32 in cv2's CCS packing."""
+    (4, shape[0], shape[1]) float32 in cv2's CCS packing: from memory, else from the disk cache
+    (memory-mapped), else computed (about 0.1 s for a 4K frame's two levels) and stored there."""
+    path = _spectra_path(key, level, shape)
+    out = _load_spectra(path, shape)
+    if out is not None:
+        return out
     kern = _split_cached(key)[1][level][1]
     out = np.empty((4,) + tuple(shape), np.float32)
 
@@ -901,6 +956,7 @@ def _spectra_cached(key, level: int, shape):
 
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
         list(pool.map(one, range(4)))
+    _save_spectra(path, out)
     out.setflags(write=False)
     return out
 

@@ -418,3 +418,33 @@ def test_truncated_cache_entry_is_rebuilt(fresh_caches):
     for cache in (G._split_cached, G._spectra_cached):
         cache.cache_clear()
     np.testing.assert_array_equal(glare(img, fov_deg=fov), built)
+
+
+def test_kernel_spectra_are_cached_on_disk_memory_mapped_and_pruned(fresh_caches, monkeypatch):
+    G, folder = fresh_caches
+    img, fov = _two_stars()
+    built = glare(img, fov_deg=fov, psf="scotopic")
+    files = sorted(folder.glob("glare-spectra-*.npy"))
+    assert files  # one per far level
+    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+
+    def no_dft(*args, **kwargs):
+        raise AssertionError("kernel spectrum recomputed despite the disk cache")
+
+    monkeypatch.setattr(G, "_kernel_spectrum", no_dft)
+    np.testing.assert_array_equal(glare(img, fov_deg=fov, psf="scotopic"), built)
+    loaded = G._spectra_cached.cache_info().currsize
+    assert loaded == len(files)
+    monkeypatch.undo()
+    monkeypatch.setenv(G.CACHE_ENV, str(folder))
+    # a truncated file is ignored and rewritten
+    files[0].write_bytes(files[0].read_bytes()[:1000])
+    G._spectra_cached.cache_clear()
+    np.testing.assert_array_equal(glare(img, fov_deg=fov, psf="scotopic"), built)
+    assert files[0].stat().st_size > 1000
+    # only the newest _MAX_SPECTRA_FILES are kept
+    monkeypatch.setattr(G, "_MAX_SPECTRA_FILES", 2)
+    for seed in (1, 2, 3):
+        glare(img, fov_deg=fov, psf="scotopic", seed=seed)
+    assert len(list(folder.glob("glare-spectra-*.npy"))) <= 2
