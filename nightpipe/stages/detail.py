@@ -1054,15 +1054,14 @@ def _coarse(plan, r, exact, P, mom, ws, spare=()):
     return out
 
 
-def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace):
-    """pyrDown of the whole canvas (P) and of the |Y|-weighted moments of x = max(σ², v_X)/σ_max²
-    (mom: |Y| x^m, m = 0..3), at resolution 1, in row strips."""
+def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace, P, mom):
+    """Into P and mom (h2, w2, 4): pyrDown of the whole canvas (P) and of the |Y|-weighted
+    moments of x = max(σ², v_X)/σ_max² (mom: |Y| x^m, m = 0..3), at resolution 1, in row
+    strips."""
     H, W = S.shape
     M, v = plan.margin, [s * s for s in plan.sigma]
     Hc, Wc = H + 2 * M, W + 2 * M
     h2, w2 = (Hc + 1) // 2, (Wc + 1) // 2
-    P = np.empty((h2, w2, 4), np.float32)
-    mom = np.empty((h2, w2, 4), np.float32)
     vtop = v[plan.n_real - 1]
     lo = v[plan.first_atom] / vtop
     for y0, y1, ys, ye in _strips(Hc, Wc, 4):
@@ -1122,15 +1121,21 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     if atoms:
         low_rows.append(table[:X].sum(axis=0))  # 1 − s: the share below the atom levels
 
+    # Arrays of the coarse side: allocated here, in the main thread, so that their memory comes
+    # back to the main heap for the next stage (a helper thread's heap is not shared).
+    exact = {j: np.empty((h2, w2, 4), np.float32) for j in range(F, F + n_exact)} if coarse else {}
+    P, mom = ((np.empty((h2, w2, 4), np.float32), np.empty((h2, w2, 4), np.float32))
+              if coarse and atoms else (None, None))
+
     def pushes(ws):
         """The coarse side of the full-resolution work: the atoms' energy and moments (a pyrDown
         of the whole canvas), then the low pixels' pushes (their exact levels; their part taken
         out of the atoms')."""
-        P = mom = None
-        exact = {j: _zeros((h2, w2, 4)) for j in range(F, F + n_exact)}
+        for a in exact.values():
+            a.fill(0.0)  # written at once: see _zeros
         targets = [(exact[j], cv2.add) for j in range(F, F + n_exact)]
         if atoms:
-            P, mom = _dense_push(src, S, plan, ws)
+            _dense_push(src, S, plan, ws, P, mom)
             targets += [(P, cv2.subtract), (mom, cv2.subtract)]
         if low_rows:
             luts = _luts(low_rows)
@@ -1315,8 +1320,8 @@ def detail_Jensen2001(
     """
     params = _check_params(fov_deg, sigma0_deg, g_strong_decades_per_deg, strength)
     src = np.ascontiguousarray(as_xyzv(xyzv))
-    ws = _Workspace()
-    return _blur(src, _sigma_map(src, *params, ws), LEVEL_RATIO, ws)
+    # The σ map's scratch is freed before the blur, which reuses its memory.
+    return _blur(src, _sigma_map(src, *params), LEVEL_RATIO)
 
 
 def detail_edgestopping(
@@ -1352,8 +1357,8 @@ def detail_edgestopping(
         fov_deg, sigma0_deg, g_strong_decades_per_deg, strength, edge_clearance_sigmas
     )
     src = np.ascontiguousarray(as_xyzv(xyzv))
-    ws = _Workspace()
-    return _blur(src, _sigma_map(src, *params, ws), LEVEL_RATIO, ws)
+    # The σ map's scratch is freed before the blur, which reuses its memory.
+    return _blur(src, _sigma_map(src, *params), LEVEL_RATIO)
 
 
 #: Registered methods of :func:`detail`.
