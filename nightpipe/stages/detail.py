@@ -40,7 +40,7 @@ The fast blur (:func:`blur_variable_gaussian`) is a stack of Gaussian levels σ_
 each pixel's energy goes to three neighbouring levels with quadratic weights in variance (which
 reproduce σ² and the kernel's fourth moment), the levels below 2.2 px at full resolution on the
 tiles that need them, the others on a pyramid (cv2.pyrDown / pyrUp, both sum-preserving) to which
-the energy of each level below 3.5 px is pushed on its own and the rest with a two-point summary
+the energy of each level below 5 px is pushed on its own and the rest with a two-point summary
 of its σ distribution. It matches the brute-force reference within 0.7 % per pixel on the test
 scenes (``bench/detail_validation.py``).
 :func:`blur_variable_gaussian_reference` is the brute-force per-pixel definition, for small images.
@@ -140,8 +140,11 @@ _FIRST_COARSE_EXTRA = 0.75
 #: ... and at each coarser resolution.
 _MIN_EXTRA_VAR = 1.0
 #: Levels from this σ (px) up receive their energy through the two-point push; below it each
-#: level's energy is pushed down on its own (see blur_variable_gaussian).
-_ATOM_SIGMA_PX = 3.5
+#: level's energy is pushed down on its own (see blur_variable_gaussian). At 5 px, for the
+#: default level ratio the atom levels all run at quarter resolution or coarser, where the
+#: quadrature costs a sixteenth of a full-resolution pass (measured on the 4K chart: faster than
+#: 3.5 px, where the atoms began at half resolution, and as accurate).
+_ATOM_SIGMA_PX = 5.0
 #: The pyramid stops before an axis gets shorter than this (pixels).
 _MIN_COARSE_SIZE_PX = 8
 #: Tile (px) of the atlas that runs the full-resolution levels and the exact pushes.
@@ -931,6 +934,11 @@ def _atom_pass(plan, r, P, mom, ws, spare=()):
     here = [j for j in range(L) if plan.res[j] == r and j >= plan.first_atom]
     b = max(j for j in range(L) if plan.res[j] == r)
     coarser = b + 1 < L
+    if not here and coarser:
+        # No atom level at r: all of P goes further, and its moments (of x ≥ v_X / v_top, X the
+        # first atom level, beyond r) need no clipping there: both are pushed down as they are.
+        return ([], here, cv2.pyrDown(P, borderType=cv2.BORDER_REFLECT),
+                cv2.pyrDown(mom, borderType=cv2.BORDER_REFLECT))
     vtop = v[plan.n_real - 1]
     bottom = plan.first_atom if r == 1 else min(j for j in range(L) if plan.res[j] == r)
     lo = v[bottom] / vtop  # the atoms there lie at or above this level
@@ -1221,12 +1229,12 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
       chain of its levels and adds the coarser result brought up by cv2.pyrUp; every level gets
       its exact variance (σ_j² minus the pyramid's own).
     - Pushing energy down a resolution averages pixels with different σ. For the levels below
-      _ATOM_SIGMA_PX (3.5 px) each level's energy w_j · E is pushed on its own, exactly. Above,
+      _ATOM_SIGMA_PX (5 px) each level's energy w_j · E is pushed on its own, exactly. Above,
       where the blur is wide enough for a summary to do, the energy goes down whole with the
       first four moments of σ²/σ_max² (weighted by |Y|), and at each coarse pixel the distribution
       of σ² is replaced by its two-point Gauss quadrature (the same mass, mean, variance and
       skewness) before the level weights are taken. X, Z and V follow Y's split there.
-    - The full-resolution work and the exact pushes only concern pixels below 3.5 px, which lie
+    - The full-resolution work and the exact pushes only concern pixels below 5 px, which lie
       beside strong edges: they run on the _TILE_PX tiles that hold such pixels, each in a zero
       frame as deep as its spread, stacked into one image (an atlas) per batch and added back.
     - The full-resolution levels run in this thread while a second one pushes the energy down

@@ -259,13 +259,15 @@ def test_level_weights_sum_to_one_and_keep_the_variance():
 def test_plan_for_the_4k_chart():
     # σ0 = 10.25 px (3840 px over 40°): √2 px · 2^(j/4) up to 9.51 px, then σ_max; the levels
     # below 2.24 px (room for less than 0.75 coarse px² after the pyramid's 2 px²) at full
-    # resolution; the atoms from the first level of at least 3.5 px (4 px).
+    # resolution; the atoms from the first level of at least 5 px (5.66 px), all at quarter
+    # resolution.
     plan = D._plan_levels(10.25, (2160, 3840), D.LEVEL_RATIO)
     sig = np.array(plan.sigma)
     assert sig[plan.n_real - 1] == pytest.approx(10.25)
     assert np.all(sig[2 : plan.n_real - 1] / sig[1 : plan.n_real - 2] == pytest.approx(2**0.25))
     np.testing.assert_allclose(sig[: plan.n_fine], [0.0, 2**0.5, 2**0.75, 2.0])
-    assert sig[plan.first_atom] == pytest.approx(4.0)
+    assert sig[plan.first_atom] == pytest.approx(2.0**2.5)
+    assert plan.res[plan.first_atom] == 2 and plan.res[plan.first_atom - 1] == 1
     assert list(plan.res) == sorted(plan.res) and max(plan.res) == 2
     for k in range(len(sig)):  # every coarse level keeps room for its own blur
         r = plan.res[k]
