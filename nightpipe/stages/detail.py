@@ -153,8 +153,13 @@ _TILE_PX = 64
 _LOW_HALO = 4
 #: Pixels per atlas batch.
 _ATLAS_BATCH_PX = 2**17
-#: Samples of the level weights' lookup tables (linear interpolation in between).
+#: Samples of the level weights' lookup tables of the coarse pixels' quadrature (linear
+#: interpolation in between).
 _LUT_SIZE = 8192
+#: Samples of the level weights' lookup tables over σ at full resolution, read at the nearest
+#: sample (σ steps of σ_max / 32765: a weight is off by at most about 2e-4; the tables' rows
+#: still sum to 1, so no energy is lost). cv2.remap takes sources narrower than 32767 px.
+_LUT_NEAREST_SIZE = 32766
 #: Added to |Y| when it weighs the moments of σ², so that a Y = 0 pixel still counts a little.
 _WEIGHT_FLOOR = 1e-30
 #: Images of at least this many pixels take the distance to edges on 2×2 blocks (see
@@ -760,6 +765,27 @@ for _c in range(4):
     _REPLICATE.append(_m)
 
 
+def _luts_replicated(rows) -> list:
+    """Rows (C, N) of tabulated functions → one LUT image (1, N, 4) float32 per row, the row in
+    all four channels (its lookup multiplies a 4-channel image directly)."""
+    rows = np.asarray(rows, np.float32)
+    return [np.ascontiguousarray(np.repeat(row[None, :, None], 4, axis=2)) for row in rows]
+
+
+def _lookup_nearest(luts, coord: np.ndarray, ws: _Workspace, tag: str) -> list:
+    """Each LUT at the nearest sample to ``coord`` (LUT sample units): a 4-channel image per LUT
+    (cv2.remap's nearest-neighbour path is about 4× faster than its bilinear one)."""
+    n, w = coord.shape
+    zeros = ws.get("lookup_y", (n, w))
+    zeros.fill(0.0)
+    out = []
+    for i, lut in enumerate(luts):
+        dst = ws.get(f"{tag}{i}", (n, w, 4))
+        cv2.remap(lut, coord, zeros, cv2.INTER_NEAREST, dst=dst, borderMode=cv2.BORDER_REPLICATE)
+        out.append(dst)
+    return out
+
+
 def _replicate(planes: list, c: int, dst: np.ndarray) -> np.ndarray:
     """Channel c (counted over the list of 4-channel images) copied into all four channels."""
     return cv2.transform(planes[c // 4], _REPLICATE[c % 4], dst=dst)
@@ -843,16 +869,16 @@ def _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels):
     X_j = w_j · E, X_0 the identity's share (Horner form: each blur is the step from one level
     to the next)."""
     F = plan.n_fine
-    W4 = ws.get("blk_w4", Eb.shape)
     acc = ws.get("blk_a", Eb.shape)
     tmp = ws.get("blk_b", Eb.shape)
-    weights = _lookup(luts, cv2.multiply(Sb, scale, dst=ws.get("blk_map", Sb.shape)), ws, "blk_w")
-    cv2.multiply(Eb, _replicate(weights, F - 1, W4), dst=acc)
+    coord = cv2.multiply(Sb, scale, dst=ws.get("blk_map", Sb.shape))
+    weights = _lookup_nearest(luts, coord, ws, "blk_w")
+    cv2.multiply(Eb, weights[F - 1], dst=acc)
     for j in range(F - 1, 0, -1):
         k = kernels[j]
         cv2.sepFilter2D(acc, -1, k, k, dst=tmp, borderType=cv2.BORDER_CONSTANT)
         acc, tmp = tmp, acc
-        cv2.accumulateProduct(Eb, _replicate(weights, j - 1, W4), acc)
+        cv2.accumulateProduct(Eb, weights[j - 1], acc)
     return acc
 
 
@@ -861,23 +887,21 @@ def _low_block(Eb, Sb, ws, luts, scale, n_exact, atom_lo):
     atoms (``atom_lo`` their lowest x = σ²/σ_max²), the low pixels' share of what the dense push
     gave the atoms: pyrDown((1 − s) · E) and the moments pyrDown(|Y| (1 − s) · (1, lo, lo², lo³)),
     s being the atom levels' share."""
-    W4 = ws.get("low_w4", Eb.shape)
     tmp = ws.get("low_tmp", Eb.shape)
-    weights = _lookup(luts, cv2.multiply(Sb, scale, dst=ws.get("low_map", Sb.shape)), ws, "low_w")
+    coord = cv2.multiply(Sb, scale, dst=ws.get("low_map", Sb.shape))
+    weights = _lookup_nearest(luts, coord, ws, "low_w")
     n, R = Sb.shape
     half = (n // 2, R // 2, 4)
     parts = []
     for c in range(n_exact + (atom_lo is not None)):
-        cv2.multiply(Eb, _replicate(weights, c, W4), dst=tmp)
+        cv2.multiply(Eb, weights[c], dst=tmp)
         parts.append(cv2.pyrDown(tmp, dst=ws.get(f"low_d{c}", half)))
     if atom_lo is not None:
-        c = n_exact
         wy = cv2.extractChannel(Eb, 1, dst=ws.get("low_wy", Sb.shape))
         cv2.absdiff(wy, 0.0, dst=wy)
         cv2.add(wy, _WEIGHT_FLOOR, dst=wy)
-        share = cv2.extractChannel(weights[c // 4], c % 4, dst=ws.get("low_share", Sb.shape))
-        cv2.multiply(wy, share, dst=wy)
         cv2.merge([wy, wy, wy, wy], dst=tmp)
+        cv2.multiply(tmp, weights[n_exact], dst=tmp)  # the share, in all four channels
         cv2.multiply(tmp, (1.0, atom_lo, atom_lo**2, atom_lo**3), dst=tmp)
         parts.append(cv2.pyrDown(tmp, dst=ws.get("low_dm", half)))
     return parts
@@ -1062,17 +1086,18 @@ def _coarse(plan, r, exact, P, mom, ws, spare=()):
     return out
 
 
-def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace, P, mom):
+def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace, P, mom) -> None:
     """Into P and mom (h2, w2, 4): pyrDown of the whole canvas (P) and of the |Y|-weighted
     moments of x = max(σ², v_X)/σ_max² (mom: |Y| x^m, m = 0..3), at resolution 1, in row
-    strips."""
+    strips shared between this thread and a second one (each strip writes its own rows)."""
     H, W = S.shape
     M, v = plan.margin, [s * s for s in plan.sigma]
     Hc, Wc = H + 2 * M, W + 2 * M
-    h2, w2 = (Hc + 1) // 2, (Wc + 1) // 2
+    w2 = (Wc + 1) // 2
     vtop = v[plan.n_real - 1]
     lo = v[plan.first_atom] / vtop
-    for y0, y1, ys, ye in _strips(Hc, Wc, 4):
+
+    def strip(y0, y1, ys, ye, ws):
         n = ye - ys
         Ec = _canvas_rows(src, ys, ye, M, dst=ws.get("strip_e", (n, Wc, 4)))
         Sc = _canvas_rows(S, ys, ye, M, dst=ws.get("strip_s", (n, Wc)))
@@ -1091,7 +1116,8 @@ def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace, P, 
         cv2.pyrDown(cv2.merge(m, dst=ws.get("strip_m4", (n, Wc, 4))), dst=down,
                     borderType=cv2.BORDER_REFLECT)
         np.copyto(mom[c0:c1], down[c0 - cs:c1 - cs])
-    return P, mom
+
+    _on_two_threads(strip, list(_strips(Hc, Wc, 4)), ws)
 
 
 def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -> np.ndarray:
@@ -1122,8 +1148,8 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
         low = (lowest < s_low) & (lowest < math.inf)
         low_tiles += [(ty, int(tx)) for tx in np.flatnonzero(low)]
 
-    table = _level_weights(plan, np.linspace(0.0, top, _LUT_SIZE) ** 2)  # over σ
-    scale = (_LUT_SIZE - 1) / top
+    table = _level_weights(plan, np.linspace(0.0, top, _LUT_NEAREST_SIZE) ** 2)  # over σ
+    scale = (_LUT_NEAREST_SIZE - 1) / top
     n_exact = min(X, L) - F
     low_rows = [table[j] for j in range(F, F + n_exact)]
     if atoms:
@@ -1135,18 +1161,20 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     P, mom = ((np.empty((h2, w2, 4), np.float32), np.empty((h2, w2, 4), np.float32))
               if coarse and atoms else (None, None))
 
+    # First, on both threads: the atoms' energy and moments (a pyrDown of the whole canvas).
+    if atoms:
+        _dense_push(src, S, plan, ws, P, mom)
+
     def pushes(ws):
-        """The coarse side of the full-resolution work: the atoms' energy and moments (a pyrDown
-        of the whole canvas), then the low pixels' pushes (their exact levels; their part taken
-        out of the atoms')."""
+        """The coarse side of the full-resolution work: the low pixels' pushes (their exact
+        levels; their part taken out of the atoms')."""
         for a in exact.values():
             a.fill(0.0)  # written at once: see _zeros
         targets = [(exact[j], cv2.add) for j in range(F, F + n_exact)]
         if atoms:
-            _dense_push(src, S, plan, ws, P, mom)
             targets += [(P, cv2.subtract), (mom, cv2.subtract)]
         if low_rows:
-            luts = _luts(low_rows)
+            luts = _luts_replicated(low_rows)
             lo = v[X] / v[plan.n_real - 1] if atoms else None
 
             def low(Eb, Sb):
@@ -1157,14 +1185,14 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
                     _add_block(dst, part, i, R // 2, y0 // 2, x0 // 2, op)
         return exact, P, mom
 
-    # The coarse side runs in a second thread while the full-resolution levels run here: they
-    # share no output (cv2 releases the GIL; each thread has its own scratch).
+    # Then the low pixels' pushes run in a second thread while the full-resolution levels run
+    # here: they share no output (cv2 releases the GIL; each thread has its own scratch).
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         coarse_side = pool.submit(pushes, _Workspace()) if coarse else None
         out = _zeros((H, W, 4))
         kernels = {1: _gaussian_kernel(lv[1])}
         kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
-        luts = _luts(table[:F])
+        luts = _luts_replicated(table[:F])
 
         def fine(Eb, Sb):
             return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels)

@@ -194,9 +194,11 @@ def test_reference_impulse_below_one_level_literal():
     out = D.blur_variable_gaussian_reference(img, np.full((15, 15), 0.5, np.float32))
     assert out[7, 7, 0] == pytest.approx(0.884949, abs=2e-6)
     assert out[..., 2].sum() == pytest.approx(1.0, abs=1e-6)
-    # the fast blur represents this family exactly
+    # the fast blur represents this family exactly, up to reading σ at the nearest of its
+    # lookup table's samples (here √2 px / 32765 apart: σ 0.500006, weight 0.125006)
     fast = D.blur_variable_gaussian(img, np.full((15, 15), 0.5, np.float32))
-    np.testing.assert_allclose(fast, out, atol=1e-6)
+    np.testing.assert_allclose(fast, out, atol=4e-6)
+    assert fast[..., 1].sum() == pytest.approx(1.0, abs=1e-6)
 
 
 # The scenes of bench/detail_validation.py: texture only or with 10:1, 4:1 and 3:1 edges, at the
