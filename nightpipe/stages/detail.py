@@ -947,12 +947,11 @@ def _add_block(dst, part, i: int, R: int, y0: int, x0: int, op=cv2.add) -> None:
         op(d, part[i * R + a0 - y0:i * R + a1 - y0, b0 - x0:b1 - x0], dst=d)
 
 
-def _atom_pass(plan, r, P, mom, ws, spare=()):
+def _atom_pass(plan, r, P, mom, ws, pool: _Pool):
     """From the atoms' energy P and moments at resolution r: the fractions of P that go to each
     atom level at r (4-channel images, one channel per level, then the share pushed further), and
     the energy and moments pushed to r + 1 (None at the last resolution). Row strips, shared
-    between this thread and a second one; ``spare``: ready (h, w, 4) arrays to use for the
-    fractions."""
+    between this thread and a second one; new arrays come from ``pool``."""
     v = [s * s for s in plan.sigma]
     L = len(v)
     here = [j for j in range(L) if plan.res[j] == r and j >= plan.first_atom]
@@ -961,8 +960,9 @@ def _atom_pass(plan, r, P, mom, ws, spare=()):
     if not here and coarser:
         # No atom level at r: all of P goes further, and its moments (of x ≥ v_X / v_top, X the
         # first atom level, beyond r) need no clipping there: both are pushed down as they are.
-        return ([], here, cv2.pyrDown(P, borderType=cv2.BORDER_REFLECT),
-                cv2.pyrDown(mom, borderType=cv2.BORDER_REFLECT))
+        half = ((P.shape[0] + 1) // 2, (P.shape[1] + 1) // 2, 4)
+        return ([], here, cv2.pyrDown(P, dst=pool.take(half), borderType=cv2.BORDER_REFLECT),
+                cv2.pyrDown(mom, dst=pool.take(half), borderType=cv2.BORDER_REFLECT))
     vtop = v[plan.n_real - 1]
     bottom = plan.first_atom if r == 1 else min(j for j in range(L) if plan.res[j] == r)
     lo = v[bottom] / vtop  # the atoms there lie at or above this level
@@ -971,13 +971,12 @@ def _atom_pass(plan, r, P, mom, ws, spare=()):
     rows = [table[j] for j in here] + ([table[b + 1:].sum(axis=0)] if coarser else [])
     luts = _luts(rows)
     h, w = P.shape[:2]
-    spare = list(spare)
-    fractions = [spare.pop() if spare else np.empty((h, w, 4), np.float32) for _ in luts]
+    fractions = [pool.take((h, w, 4)) for _ in luts]
     P2 = mom2 = None
     if coarser:
         h2, w2 = (h + 1) // 2, (w + 1) // 2
-        P2 = np.empty((h2, w2, 4), np.float32)
-        mom2 = np.empty((h2, w2, 4), np.float32)
+        P2 = pool.take((h2, w2, 4))
+        mom2 = pool.take((h2, w2, 4))
         lo2 = v[b + 1] / vtop
         scale, offset = vtop / (v[b + 1] - v[b]), -v[b] / (v[b + 1] - v[b])
     tag = f"c{r}_"
@@ -1027,10 +1026,42 @@ def _atom_pass(plan, r, P, mom, ws, spare=()):
     return fractions, here, P2, mom2
 
 
-def _coarse(plan, r, exact, P, mom, ws, spare=()):
+class _Pool:
+    """Spare float32 arrays of one call, reused for any shape that fits (a half-resolution array
+    serves as a quarter-resolution one): fresh memory costs as much as the arithmetic at 4K."""
+
+    def __init__(self, arrays=()):
+        self._free = [self._root(a) for a in arrays]
+
+    @staticmethod
+    def _root(a: np.ndarray) -> np.ndarray:
+        while a.base is not None and isinstance(a.base, np.ndarray):
+            a = a.base
+        return a
+
+    def take(self, shape) -> np.ndarray:
+        n = math.prod(shape)
+        fits = [i for i, a in enumerate(self._free) if a.size >= n and a.dtype == np.float32]
+        if not fits:
+            return np.empty(shape, np.float32)
+        i = min(fits, key=lambda k: self._free[k].size)  # the smallest that fits
+        return self._free.pop(i).reshape(-1)[:n].reshape(shape)
+
+    def give(self, *arrays) -> None:
+        """Hand arrays back (the caller does not use them any more)."""
+        for a in arrays:
+            if a is not None:
+                root = self._root(a)
+                if root.flags["C_CONTIGUOUS"] and root.flags["WRITEABLE"] and not any(
+                        root is f for f in self._free):
+                    self._free.append(root)
+
+
+def _coarse(plan, r, exact, P, mom, ws, pool: _Pool):
     """Result, at resolution r ≥ 1, of the levels at r and coarser (the pyramid below is added
     through cv2.pyrUp). ``exact``: pushed energies of the levels below the atoms (consumed);
-    P, mom: the atoms' energy and Y-weighted moments of σ²/σ_max² at this resolution, or None.
+    P, mom: the atoms' energy and Y-weighted moments of σ²/σ_max² at this resolution, or None
+    (consumed too). Scratch comes from and goes back to ``pool``.
 
     Horner chain from the top level down, each step blurring by the difference of variance to the
     next level; the first level's own blur (its variance minus the pyramid's) last.
@@ -1039,15 +1070,16 @@ def _coarse(plan, r, exact, P, mom, ws, spare=()):
     L = len(v)
     here = [j for j in range(L) if plan.res[j] == r]
     h, w = P.shape[:2] if P is not None else next(iter(exact.values())).shape[:2]
-    spare = list(spare)
     fractions, atom_here, P2, mom2 = (None, [], None, None)
     if P is not None:
-        fractions, atom_here, P2, mom2 = _atom_pass(plan, r, P, mom, ws, spare[:1])
-        spare = spare[1:] + [mom]  # the moments are not needed any more
-    pool = spare
+        fractions, atom_here, P2, mom2 = _atom_pass(plan, r, P, mom, ws, pool)
+        pool.give(mom)  # the moments are not needed any more
+        if not atom_here:
+            pool.give(P)  # nor the energy: all of it went further
+            P = None
 
     def buffer():
-        return pool.pop() if pool else np.empty((h, w, 4), np.float32)
+        return pool.take((h, w, 4))
 
     acc = None
     for j in reversed(here):
@@ -1055,7 +1087,7 @@ def _coarse(plan, r, exact, P, mom, ws, spare=()):
             k = _gaussian_kernel(math.sqrt((v[j + 1] - v[j]) / 4.0**r))
             t = buffer()
             cv2.sepFilter2D(acc, -1, k, k, dst=t, borderType=cv2.BORDER_REFLECT)
-            pool.append(acc)
+            pool.give(acc)
             acc = t
         if j in exact:
             X = exact.pop(j)
@@ -1063,7 +1095,7 @@ def _coarse(plan, r, exact, P, mom, ws, spare=()):
                 acc = X
             else:
                 cv2.add(acc, X, dst=acc)
-                pool.append(X)
+                pool.give(X)
             continue
         c = atom_here.index(j)
         first = acc is None
@@ -1075,14 +1107,22 @@ def _coarse(plan, r, exact, P, mom, ws, spare=()):
                 cv2.multiply(P[y0:y1], W4, dst=acc[y0:y1])
             else:
                 cv2.accumulateProduct(P[y0:y1], W4, acc[y0:y1])
+    pool.give(P, *(fractions or ()))
     k = _gaussian_kernel(math.sqrt((v[here[0]] - _path_variance_px2(r)) / 4.0**r))
     out = buffer()
     cv2.sepFilter2D(acc, -1, k, k, dst=out, borderType=cv2.BORDER_REFLECT)
-    pool.append(acc)
+    pool.give(acc)
     if here[-1] + 1 < L:
-        exact = {j: cv2.pyrDown(d, borderType=cv2.BORDER_REFLECT) for j, d in exact.items()}
-        below = _coarse(plan, r + 1, exact, P2, mom2, ws)
-        cv2.add(out, cv2.pyrUp(below, dst=buffer(), dstsize=(w, h)), dst=out)
+        h2, w2 = (h + 1) // 2, (w + 1) // 2
+        down = {}
+        for j, d in exact.items():
+            down[j] = cv2.pyrDown(d, dst=pool.take((h2, w2, 4)), borderType=cv2.BORDER_REFLECT)
+            pool.give(d)
+        below = _coarse(plan, r + 1, down, P2, mom2, ws, pool)
+        up = cv2.pyrUp(below, dst=buffer(), dstsize=(w, h))
+        pool.give(below)
+        cv2.add(out, up, dst=out)
+        pool.give(up)
     return out
 
 
@@ -1199,18 +1239,11 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
 
         for i, R, (y0, x0), acc in _atlas(src, S, M, fine_tiles, plan.halo, ws, fine):
             _add_block(out, acc, i, R, y0 - M, x0 - M)
-        # While the coarse side finishes: touch the two resolution-1 arrays the pyramid will
-        # need (first writes to fresh memory cost as much as the arithmetic at 4K).
-        spare = []
-        if coarse:
-            for _ in range(2):
-                spare.append(np.empty((h2, w2, 4), np.float32))
-                spare[-1].fill(0.0)
         exact, P, mom = coarse_side.result() if coarse else ({}, None, None)
     if not coarse:
         return out
 
-    C1 = _coarse(plan, 1, exact, P, mom, ws, spare)
+    C1 = _coarse(plan, 1, exact, P, mom, ws, _Pool())
     for y0, y1, _, _ in _strips(H, W, 0):  # out += the coarse result, brought up and cropped
         cs, ce = max(0, (y0 + M) // 2 - 2), min(h2, (y1 + M + 1) // 2 + 2)
         up = ws.get("strip_e", (2 * (ce - cs), 2 * w2, 4))
