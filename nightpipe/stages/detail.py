@@ -1026,6 +1026,28 @@ def _atom_pass(plan, r, P, mom, ws, pool: _Pool):
     return fractions, here, P2, mom2
 
 
+class _TileSum:
+    """A sparse (h, w, 4) image: a sum of square blocks, each the i-th of a stacked batch array,
+    at a position (clipped to the image). What the low tiles push to an exact level."""
+
+    def __init__(self, shape):
+        self.shape = tuple(shape)
+        self._blocks = []
+
+    def append(self, batch: np.ndarray, i: int, R: int, y0: int, x0: int) -> None:
+        self._blocks.append((batch, i, R, y0, x0))
+
+    def add_into(self, dst: np.ndarray) -> np.ndarray:
+        for batch, i, R, y0, x0 in self._blocks:
+            _add_block(dst, batch, i, R, y0, x0)
+        return dst
+
+    def dense(self, pool) -> np.ndarray:
+        out = pool.take(self.shape)
+        out.fill(0.0)
+        return self.add_into(out)
+
+
 class _Pool:
     """Spare float32 arrays of one call, reused for any shape that fits (a half-resolution array
     serves as a quarter-resolution one): fresh memory costs as much as the arithmetic at 4K."""
@@ -1092,7 +1114,9 @@ def _coarse(plan, r, exact, P, mom, ws, pool: _Pool):
         if j in exact:
             X = exact.pop(j)
             if acc is None:
-                acc = X
+                acc = X.dense(pool) if isinstance(X, _TileSum) else X
+            elif isinstance(X, _TileSum):
+                X.add_into(acc)
             else:
                 cv2.add(acc, X, dst=acc)
                 pool.give(X)
@@ -1116,6 +1140,7 @@ def _coarse(plan, r, exact, P, mom, ws, pool: _Pool):
         h2, w2 = (h + 1) // 2, (w + 1) // 2
         down = {}
         for j, d in exact.items():
+            d = d.dense(pool) if isinstance(d, _TileSum) else d
             down[j] = cv2.pyrDown(d, dst=pool.take((h2, w2, 4)), borderType=cv2.BORDER_REFLECT)
             pool.give(d)
         below = _coarse(plan, r + 1, down, P2, mom2, ws, pool)
@@ -1195,9 +1220,10 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     if atoms:
         low_rows.append(table[:X].sum(axis=0))  # 1 − s: the share below the atom levels
 
-    # Arrays of the coarse side: allocated here, in the main thread, so that their memory comes
-    # back to the main heap for the next stage (a helper thread's heap is not shared).
-    exact = {j: np.empty((h2, w2, 4), np.float32) for j in range(F, F + n_exact)} if coarse else {}
+    # The exact levels' pushed energy lives on the low tiles only: kept as the tiles' blocks.
+    # P and mom are allocated here, in the main thread, so that their memory comes back to the
+    # main heap for the next stage (a helper thread's heap is not shared).
+    exact = {j: _TileSum((h2, w2, 4)) for j in range(F, F + n_exact)} if coarse else {}
     P, mom = ((np.empty((h2, w2, 4), np.float32), np.empty((h2, w2, 4), np.float32))
               if coarse and atoms else (None, None))
 
@@ -1208,11 +1234,7 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     def pushes(ws):
         """The coarse side of the full-resolution work: the low pixels' pushes (their exact
         levels; their part taken out of the atoms')."""
-        for a in exact.values():
-            a.fill(0.0)  # written at once: see _zeros
-        targets = [(exact[j], cv2.add) for j in range(F, F + n_exact)]
-        if atoms:
-            targets += [(P, cv2.subtract), (mom, cv2.subtract)]
+        targets = [(P, cv2.subtract), (mom, cv2.subtract)] if atoms else []
         if low_rows:
             luts = _luts_replicated(low_rows)
             lo = v[X] / v[plan.n_real - 1] if atoms else None
@@ -1220,8 +1242,13 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
             def low(Eb, Sb):
                 return _low_block(Eb, Sb, ws, luts, scale, n_exact, lo)
 
+            kept = None
             for i, R, (y0, x0), parts in _atlas(src, S, M, low_tiles, _LOW_HALO, ws, low):
-                for (dst, op), part in zip(targets, parts):
+                if i == 0:  # a new batch: keep its exact levels' blocks (the buffers are reused)
+                    kept = [part.copy() for part in parts[:n_exact]]
+                for j, part in zip(range(F, F + n_exact), kept):
+                    exact[j].append(part, i, R // 2, y0 // 2, x0 // 2)
+                for (dst, op), part in zip(targets, parts[n_exact:]):
                     _add_block(dst, part, i, R // 2, y0 // 2, x0 // 2, op)
         return exact, P, mom
 
