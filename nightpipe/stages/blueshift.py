@@ -17,6 +17,9 @@ With Y the photopic luminance in cd/m² and V the scotopic luminance:
 
 from __future__ import annotations
 
+import math
+
+import cv2
 import numpy as np
 
 from ._common import as_xyzv, check_out
@@ -38,6 +41,9 @@ LOG10_Y_PHOTOPIC = 0.6
 SCOTOPIC_TO_PHOTOPIC_Y = 0.4468
 #: Chromaticity (x, y) of the night "blue" the scotopic pixels shift to (§3.1, after Hunt).
 XY_NIGHT_BLUE = (0.25, 0.25)
+_LN10 = math.log(10.0)
+#: Bands of fewer pixels are padded to this many before OpenCV sees them.
+_MIN_CV_PX = 16
 
 
 def mesopic_weight_Jensen2001(Y_cd_m2) -> np.ndarray:
@@ -109,46 +115,56 @@ def blueshift_Jensen2001(
 
 
 def _blueshift_rows(src: np.ndarray, out: np.ndarray, strength: float, xb: float, yb: float) -> None:
-    """The §3.1 shift for a band of rows, in float32 with in-place ufuncs (no float64 copies)."""
-    f32 = np.float32
-    X, Y, Z, V = (np.ascontiguousarray(src[..., i]) for i in range(4))
-    # w = strength · (1 − s), s the smoothstep of u = (log10 Y + 2) / 2.6 clipped to [0, 1].
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.log10(Y)
-    u -= f32(LOG10_Y_SCOTOPIC)
-    u *= f32(1.0 / (LOG10_Y_PHOTOPIC - LOG10_Y_SCOTOPIC))
-    np.nan_to_num(u, copy=False, nan=0.0, neginf=0.0)  # Y ≤ 0 or NaN → scotopic
-    np.clip(u, f32(0.0), f32(1.0), out=u)
-    w = u * u
-    w *= f32(3.0) - f32(2.0) * u  # s
-    w *= f32(-strength)
-    w += f32(strength)  # w = strength (1 − s)
-    one_w = f32(1.0) - w
-    # Input chromaticity; pixels with X + Y + Z ≤ 0 take (xb, yb).
-    W = X + Y
-    W += Z
-    ok = W > 0
-    np.divide(f32(1.0), W, out=W, where=ok)
-    x = np.where(ok, X * W, f32(xb))
-    y = np.where(ok, Y * W, f32(yb))
-    zb = 1.0 - xb - yb
-    z = np.where(ok, Z * W, f32(zb))  # blended directly: Z = r − X − Y would cancel in float32
-    # Blend toward (xb, yb) and mix Y with the scaled scotopic luminance.
-    x *= one_w
-    x += w * f32(xb)
-    y *= one_w
-    y += w * f32(yb)
-    z *= one_w
-    z += w * f32(zb)
-    Yn = Y * one_w
-    Yn += w * (f32(SCOTOPIC_TO_PHOTOPIC_Y) * V)
-    # y > 0: it blends yb > 0 with either yb or Y/W ≥ 0; guard round-off at tiny weights.
-    np.maximum(y, f32(1e-12), out=y)
-    r = Yn / y  # X + Y + Z of the output
-    out[..., 0] = x * r
-    out[..., 1] = Yn
-    out[..., 2] = z * r
-    out[..., 3] = V
+    """The §3.1 shift for a band of rows, in float32 with OpenCV (vectorised; the band stays in
+    the CPU's cache).
+
+    Per pixel, with W = X + Y + Z, w = strength · (1 − s) and Y' = (1 − w) Y + w · 0.4468 V: the
+    blended chromaticity x' = (1 − w) X / W + w x_b (and y', z' alike) gives X' = x' Y' / y'; both
+    multiplied by W: X' = ((1 − w) X + w x_b W) · Y' / ((1 − w) Y + w y_b W). Pixels with
+    W ≤ 0 (or NaN) take (x_b, y_b) as their chromaticity (X, Y, Z, W := x_b, y_b, z_b, 1 there,
+    Y' from the pixel's own Y and V).
+    """
+    n = src.shape[0] * src.shape[1]
+    if n < _MIN_CV_PX:  # OpenCV takes arrays of up to 4 values for scalars: pad tiny bands
+        padded = np.zeros((1, _MIN_CV_PX, 4), np.float32)
+        padded[0, :n] = src.reshape(n, 4)
+        res = np.empty_like(padded)
+        _blueshift_rows(padded, res, strength, xb, yb)
+        out.reshape(n, 4)[:] = res[0, :n]
+        return
+    X, Y, Z, V = cv2.split(np.ascontiguousarray(src))
+    span = LOG10_Y_PHOTOPIC - LOG10_Y_SCOTOPIC
+    # u = clip((log10 Y − log10 Y_scotopic) / span, 0, 1); Y ≤ 0 or NaN → 0 (scotopic)
+    u = cv2.log(cv2.max(Y, 1e-30))
+    cv2.multiply(u, 1.0 / (span * _LN10), dst=u)  # not addWeighted: its 0 · inf is NaN
+    cv2.add(u, -LOG10_Y_SCOTOPIC / span, dst=u)
+    cv2.threshold(u, 0.0, 0.0, cv2.THRESH_TOZERO, dst=u)  # NaN → 0 too
+    cv2.threshold(u, 1.0, 0.0, cv2.THRESH_TRUNC, dst=u)
+    s = cv2.addWeighted(u, -2.0, u, 0.0, 3.0)  # 3 − 2u
+    cv2.multiply(s, u, dst=s)
+    cv2.multiply(s, u, dst=s)  # s = u²(3 − 2u)
+    w = cv2.addWeighted(s, -strength, s, 0.0, strength)  # w = strength (1 − s)
+    one_w = cv2.subtract(1.0, w, dst=s)
+    Wt = cv2.add(cv2.add(X, Y), Z)
+    bad = cv2.compare(Wt, 0.0, cv2.CMP_GT)
+    Ys = Y
+    if cv2.countNonZero(bad) < bad.size:  # W ≤ 0 or NaN somewhere
+        mask = bad == 0
+        X, Ys, Z = X.copy(), Y.copy(), Z.copy()
+        for plane, value in ((X, xb), (Ys, yb), (Z, 1.0 - xb - yb), (Wt, 1.0)):
+            np.copyto(plane, np.float32(value), where=mask)
+    wW = cv2.multiply(w, Wt)
+    Yn = cv2.multiply(Y, one_w)
+    cv2.scaleAdd(cv2.multiply(w, V), SCOTOPIC_TO_PHOTOPIC_Y, Yn, dst=Yn)
+    D = cv2.multiply(Ys, one_w)
+    cv2.scaleAdd(wW, yb, D, dst=D)  # W · y' > 0 (it blends y_b > 0 with Y / W ≥ 0 ...)
+    cv2.max(D, cv2.multiply(Wt, 1e-12), dst=D)  # ... guarded against round-off: y' ≥ 1e-12
+    r = cv2.divide(Yn, D, dst=D)
+    for plane, c in ((X, xb), (Z, 1.0 - xb - yb)):
+        cv2.multiply(plane, one_w, dst=plane)
+        cv2.scaleAdd(wW, c, plane, dst=plane)
+        cv2.multiply(plane, r, dst=plane)
+    cv2.merge([X, Yn, Z, V], dst=out)
 
 
 #: Pixels per band of the row-parallel loop: a band's dozen float32 temporaries stay in the CPU's

@@ -116,3 +116,22 @@ def test_out_may_be_the_input_across_bands():
     assert blueshift_Jensen2001(x, out=z) is z
     with pytest.raises(ValueError, match="out must be"):
         blueshift_Jensen2001(x, out=np.empty((70, 2000, 4), np.float32)[:, ::2])
+
+
+def test_matches_the_papers_formulas_in_float64_on_random_pixels():
+    # §3.1 written out per pixel in float64: chromaticity blend, then Y ← (1−w) Y + w 0.4468 V
+    rng = np.random.default_rng(21)
+    n = 3000
+    Y = 10.0 ** rng.uniform(-5, 2, n)
+    x, y = rng.uniform(0.15, 0.5, n), rng.uniform(0.15, 0.45, n)
+    V = Y * rng.uniform(0.3, 3.0, n)
+    X, Z = x * Y / y, (1 - x - y) * Y / y
+    img = np.stack([X, Y, Z, V], axis=-1).reshape(30, 100, 4)
+    for strength, (xb, yb) in ((1.0, (0.25, 0.25)), (0.6, (0.2, 0.22))):
+        u = np.clip((np.log10(Y) + 2.0) / 2.6, 0.0, 1.0)
+        w = strength * (1.0 - u * u * (3.0 - 2.0 * u))
+        xn, yn = (1 - w) * x + w * xb, (1 - w) * y + w * yb
+        Yn = (1 - w) * Y + w * 0.4468 * V
+        want = np.stack([xn * Yn / yn, Yn, (1 - xn - yn) * Yn / yn, V], axis=-1).reshape(30, 100, 4)
+        got = blueshift_Jensen2001(img.astype(np.float32), strength=strength, xb=xb, yb=yb)
+        np.testing.assert_allclose(got, want, rtol=2e-5)
