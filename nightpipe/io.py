@@ -343,6 +343,25 @@ def _all_channels(spec: oiio.ImageSpec, basetype) -> bool:
     return all(t.basetype == basetype for t in (formats or (spec.format,)))
 
 
+#: Rows per band when a half-float scanline file is read (a multiple of the 32-row piz block).
+_READ_BAND_ROWS = 256
+
+
+def _read_half_bands(inp, k: int, spec) -> np.ndarray | None:
+    """All scanlines of part k as float32 (h, w, nchannels), read as half in bands of rows and
+    widened band by band (None if OIIO fails)."""
+    h, w, nc = spec.height, spec.width, spec.nchannels
+    out = np.empty((h, w, nc), np.float32)
+    for r0 in range(0, h, _READ_BAND_ROWS):
+        r1 = min(h, r0 + _READ_BAND_ROWS)
+        band = inp.read_scanlines(k, 0, spec.y + r0, spec.y + r1, spec.z, 0, nc, "half")
+        if band is None:
+            return None
+        band = np.asarray(band).reshape(r1 - r0, w * nc)
+        cv2.multiply(band, 1.0, dst=out[r0:r1].reshape(r1 - r0, w * nc), dtype=cv2.CV_32F)
+    return out
+
+
 def _cast_pixels(pixels: np.ndarray, dtype) -> np.ndarray:
     """float16 ⇄ float32 copy of ``pixels``, bit for bit what numpy's cast gives (round to nearest
     even; ±inf, NaN and −0 kept), by OpenCV (vectorised and multi-threaded, several times faster
@@ -522,10 +541,15 @@ def read_image(
             raise ImageIOError(f"{path}: cannot seek to part {k}: {inp.geterror()}")
         # An all-half file is read as half and widened here: OIIO's own conversion to float is
         # single-threaded and writes twice the fresh memory (measured on a 4K XYZV frame).
+        # Scanline files go in bands of rows, so that the half data never exists as a whole.
         all_half = _all_channels(spec, oiio.HALF)
-        pixels = inp.read_image(k, 0, 0, spec.nchannels, "half" if all_half else "float")
-        if pixels is not None and all_half:
-            pixels = _cast_pixels(np.asarray(pixels), np.float32)
+        if (all_half and spec.tile_width == 0 and spec.depth <= 1 and spec.height > _READ_BAND_ROWS
+                and spec.width * spec.nchannels >= 16):
+            pixels = _read_half_bands(inp, k, spec)
+        else:
+            pixels = inp.read_image(k, 0, 0, spec.nchannels, "half" if all_half else "float")
+            if pixels is not None and all_half:
+                pixels = _cast_pixels(np.asarray(pixels), np.float32)
         if pixels is None:
             reason = inp.geterror().strip() or oiio.geterror().strip() or "read failed"
             raise ImageIOError(f"{path}: cannot read pixels: {reason}")

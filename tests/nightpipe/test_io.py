@@ -699,3 +699,24 @@ def test_half_write_and_read_match_oiios_own_conversions(tmp_path):
     assert got.dtype == np.float32 and got.flags["C_CONTIGUOUS"]
     np.testing.assert_array_equal(got.view(np.uint32),
                                   np.asarray(raw(tmp_path / "oiio.exr", "float")).view(np.uint32))
+
+
+def test_tall_half_scanline_file_read_in_bands_keeps_pixels_and_windows(tmp_path):
+    rng = np.random.default_rng(9)
+    x = (10.0 ** rng.uniform(-4, 3, (601, 37, 5))).astype(np.float16)  # 3 bands and a bit
+    spec = oiio.ImageSpec(37, 601, 5, oiio.HALF)
+    spec.channelnames = ("X", "Y", "Z", "V", "mask")
+    spec.x, spec.y = 5, -7
+    spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, 50, 590
+    spec.attribute("compression", "piz")
+    p = str(tmp_path / "tall.exr")
+    out = oiio.ImageOutput.create(p)
+    out.open(p, spec)
+    out.write_image(x)
+    out.close()
+    img = nio.read_image(p, nits=1.0)
+    want = x.astype(np.float32)
+    np.testing.assert_array_equal(img.xyzv, want[..., :4])
+    np.testing.assert_array_equal(img.extra["mask"], want[..., 4])
+    assert img.data_window == (5, -7, 37, 601)
+    assert img.display_window == (0, 0, 50, 590)
