@@ -1293,7 +1293,7 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
     level_ratio : float
         Largest ratio of standard deviations between adjacent levels of the stack, in (1, 2].
         Default 2^(1/4): within 1 % of the reference (see Notes); √2 has about half the levels
-        and 2-6 times the error (up to 3.9 % on the test scenes).
+        and 2-5 times the error (up to 3.2 % on the test scenes).
 
     Returns
     -------
@@ -1324,10 +1324,13 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
       skewness) before the level weights are taken. X, Z and V follow Y's split there.
     - The full-resolution work and the exact pushes only concern pixels below 5 px, which lie
       beside strong edges: they run on the _TILE_PX tiles that hold such pixels, each in a zero
-      frame as deep as its spread, stacked into one image (an atlas) per batch and added back.
-    - The full-resolution levels run in this thread while a second one pushes the energy down
-      (the two share no output); the coarse pixels' quadrature runs on both, by row strips. The
-      result does not depend on the threads' timing, nor on the strip size.
+      frame as deep as its spread, stacked into one image (an atlas) per batch and added back
+      (the exact levels' pushes are kept as those tiles' blocks, not as whole images). Level
+      weights there come from tables over σ with 32766 samples, read at the nearest one.
+    - The canvas push runs on two threads by row strips; then the full-resolution levels run in
+      this thread while a second one pushes the low pixels' energy down (the two share no
+      output); the coarse pixels' quadrature runs on both, by row strips. The result does not
+      depend on the threads' timing, nor on the strip size.
 
     Measured against the reference (``bench/detail_validation.py``, tests): at most 0.7 % per
     pixel on the test scenes (textures and 10:1, 4:1, 3:1 edges, both methods' σ maps at
