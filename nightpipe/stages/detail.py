@@ -744,16 +744,18 @@ def _luts(rows) -> list:
     return luts
 
 
-def _lookup(luts, coord: np.ndarray, ws: _Workspace, tag: str) -> list:
-    """Evaluate the tabulated functions at ``coord`` (LUT sample units), linear interpolation:
-    one 4-channel image per LUT."""
+def _lookup(luts, coord: np.ndarray, ws: _Workspace, tag: str, nearest: bool = False) -> list:
+    """Evaluate the tabulated functions at ``coord`` (LUT sample units), by linear interpolation
+    or at the nearest sample (cv2.remap's nearest-neighbour path is about 4× faster than its
+    bilinear one): one 4-channel image per LUT."""
     n, w = coord.shape
     zeros = ws.get("lookup_y", (n, w))
     zeros.fill(0.0)
+    mode = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
     out = []
     for i, lut in enumerate(luts):
         dst = ws.get(f"{tag}{i}", (n, w, 4))
-        cv2.remap(lut, coord, zeros, cv2.INTER_LINEAR, dst=dst, borderMode=cv2.BORDER_REPLICATE)
+        cv2.remap(lut, coord, zeros, mode, dst=dst, borderMode=cv2.BORDER_REPLICATE)
         out.append(dst)
     return out
 
@@ -770,20 +772,6 @@ def _luts_replicated(rows) -> list:
     all four channels (its lookup multiplies a 4-channel image directly)."""
     rows = np.asarray(rows, np.float32)
     return [np.ascontiguousarray(np.repeat(row[None, :, None], 4, axis=2)) for row in rows]
-
-
-def _lookup_nearest(luts, coord: np.ndarray, ws: _Workspace, tag: str) -> list:
-    """Each LUT at the nearest sample to ``coord`` (LUT sample units): a 4-channel image per LUT
-    (cv2.remap's nearest-neighbour path is about 4× faster than its bilinear one)."""
-    n, w = coord.shape
-    zeros = ws.get("lookup_y", (n, w))
-    zeros.fill(0.0)
-    out = []
-    for i, lut in enumerate(luts):
-        dst = ws.get(f"{tag}{i}", (n, w, 4))
-        cv2.remap(lut, coord, zeros, cv2.INTER_NEAREST, dst=dst, borderMode=cv2.BORDER_REPLICATE)
-        out.append(dst)
-    return out
 
 
 def _replicate(planes: list, c: int, dst: np.ndarray) -> np.ndarray:
@@ -872,7 +860,7 @@ def _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels):
     acc = ws.get("blk_a", Eb.shape)
     tmp = ws.get("blk_b", Eb.shape)
     coord = cv2.multiply(Sb, scale, dst=ws.get("blk_map", Sb.shape))
-    weights = _lookup_nearest(luts, coord, ws, "blk_w")
+    weights = _lookup(luts, coord, ws, "blk_w", nearest=True)
     cv2.multiply(Eb, weights[F - 1], dst=acc)
     for j in range(F - 1, 0, -1):
         k = kernels[j]
@@ -889,7 +877,7 @@ def _low_block(Eb, Sb, ws, luts, scale, n_exact, atom_lo):
     s being the atom levels' share."""
     tmp = ws.get("low_tmp", Eb.shape)
     coord = cv2.multiply(Sb, scale, dst=ws.get("low_map", Sb.shape))
-    weights = _lookup_nearest(luts, coord, ws, "low_w")
+    weights = _lookup(luts, coord, ws, "low_w", nearest=True)
     n, R = Sb.shape
     half = (n // 2, R // 2, 4)
     parts = []
