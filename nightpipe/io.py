@@ -367,8 +367,9 @@ def _cast_pixels(pixels: np.ndarray, dtype) -> np.ndarray:
     even; ±inf, NaN and −0 kept), by OpenCV (vectorised and multi-threaded, several times faster
     than numpy's cast on a 4K frame)."""
     flat = pixels.reshape(pixels.shape[0], -1) if pixels.ndim > 1 else pixels.reshape(1, -1)
-    if flat.size == 0 or not flat.flags["C_CONTIGUOUS"]:
-        return pixels.astype(dtype)
+    if flat.size < 16 or not flat.flags["C_CONTIGUOUS"]:  # OpenCV reads ≤ 4 values as a scalar
+        with np.errstate(over="ignore"):
+            return pixels.astype(dtype)
     out = np.empty(pixels.shape, dtype)
     depth = cv2.CV_16F if np.dtype(dtype) == np.float16 else cv2.CV_32F
     cv2.multiply(flat, 1.0, dst=out.reshape(flat.shape), dtype=depth)  # × 1 keeps −0 and NaN

@@ -668,8 +668,9 @@ def _specials(shape, seed):
     return x
 
 
-def test_half_casts_are_bit_for_bit_numpys():
-    x = _specials((33, 47, 4), 1)
+@pytest.mark.parametrize("shape", [(33, 47, 4), (1, 1, 1), (1, 1, 4), (2, 1, 3), (1, 5, 1)])
+def test_half_casts_are_bit_for_bit_numpys(shape):
+    x = _specials((33, 47, 4), 1).reshape(-1)[: int(np.prod(shape))].reshape(shape)
     h = nio._cast_pixels(x, np.float16)
     with np.errstate(over="ignore"):
         np.testing.assert_array_equal(h.view(np.uint16), x.astype(np.float16).view(np.uint16))
