@@ -653,6 +653,16 @@ def keep_freed_memory() -> bool:
     return bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)) and bool(mallopt(_M_MMAP_MAX, 0))
 
 
+def _single_thread_blas() -> None:
+    """One BLAS thread for the grade program, unless the user chose (set before numpy loads).
+
+    The grade does no large matrix products, but numpy's OpenBLAS starts a worker per core that
+    spins after the small ones (3 % of a 4K grade's CPU samples, taken from the stages' threads;
+    measured 0.02-0.03 s of the grade's time)."""
+    if "numpy" not in sys.modules:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 #: True when main() runs as the program (no argv given): process-wide settings are ours to make.
 _OWN_PROCESS = False
 
@@ -662,6 +672,8 @@ def main(argv=None) -> int:
     global _OWN_PROCESS
     _OWN_PROCESS = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
+    if _OWN_PROCESS and next((a for a in argv if not a.startswith("-")), None) == "grade":
+        _single_thread_blas()
     debug = "--debug" in argv
     try:
         cli.main(args=argv, prog_name="nightpipe", standalone_mode=False)

@@ -220,3 +220,23 @@ def test_grade_changes_malloc_settings_only_as_the_program(tmp_path):
                            text=True, check=True).stdout.strip() for c in (as_library, as_program)]
     assert outs == ["huge-page advice was on", "huge-page advice was off"]
     assert (tmp_path / "a.exr").exists() and (tmp_path / "b.exr").exists()
+
+
+def test_the_grade_program_asks_numpy_for_one_blas_thread():
+    import subprocess
+    import sys as _sys
+
+    code = ("import os, sys; sys.argv = ['nightpipe'] + sys.argv[1:]; from nightpipe.cli import main; "
+            "main(); print('BLAS', os.environ.get('OPENBLAS_NUM_THREADS'))")
+
+    def run(*args, env=None):
+        e = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+        e.update(env or {})
+        out = subprocess.run([_sys.executable, "-c", code, *args], capture_output=True, text=True,
+                             env=e, check=True).stdout
+        return out.strip().splitlines()[-1]
+
+    assert run("grade", "--help") == "BLAS 1"
+    assert run("--debug", "grade", "--help") == "BLAS 1"
+    assert run("info", "--help") == "BLAS None"  # other commands keep numpy's default
+    assert run("grade", "--help", env={"OPENBLAS_NUM_THREADS": "3"}) == "BLAS 3"  # the user's choice
