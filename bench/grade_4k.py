@@ -2,8 +2,10 @@
 
 Makes a 3840×2160 half-float piz XYZV EXR of the night test chart, then times, best of 3 each, in
 the same run: the full command `nightpipe grade in.exr -o out.exr` (process start, imports, read,
-all stages, write) and `oiiotool in.exr -o out.exr` (read + write of the same file). Prints both
-and their ratio. Target: ratio ≤ 2.0.
+all stages, write) and `oiiotool in.exr -o out.exr` (read + write of the same file), in turns
+(one of each, then again: the machine's load changes from second to second, and a peer timed
+apart from the grade once made the ratio look 20 % better than it was). Prints both and their
+ratio. Target: ratio ≤ 2.0.
 
 Usage: python bench/grade_4k.py [--repeat N] [--keep DIR]
 """
@@ -24,13 +26,20 @@ import numpy as np
 BIN = Path(sys.executable).parent
 
 
-def best_of(cmd, n):
-    times = []
+def timed(cmd):
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return time.perf_counter() - t0
+
+
+def best_of_alternating(cmds, n):
+    """Best of n for each command, run in turns (a, b, a, b, ...): the machine's load changes
+    from second to second here, and both sides see the same conditions."""
+    times = [[] for _ in cmds]
     for _ in range(n):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        times.append(time.perf_counter() - t0)
-    return min(times), times
+        for t, cmd in zip(times, cmds):
+            t.append(timed(cmd))
+    return [(min(t), t) for t in times]
 
 
 def main():
@@ -64,8 +73,8 @@ def main():
         compileall.compile_dir(str(root / pkg), quiet=1)
     subprocess.run(oiio_cmd, check=True)
     subprocess.run(grade_cmd, check=True)
-    t_oiio, all_oiio = best_of(oiio_cmd, args.repeat)
-    t_grade, all_grade = best_of(grade_cmd, args.repeat)
+    (t_oiio, all_oiio), (t_grade, all_grade) = best_of_alternating([oiio_cmd, grade_cmd],
+                                                                   args.repeat)
     stats = subprocess.run(grade_cmd[:-1] + ["--stats"], check=True, capture_output=True, text=True).stderr
     ratio = t_grade / t_oiio
     print(stats)
