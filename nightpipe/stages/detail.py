@@ -149,6 +149,8 @@ _ATOM_SIGMA_PX = 5.0
 _MIN_COARSE_SIZE_PX = 8
 #: Tile (px) of the atlas that runs the full-resolution levels and the exact pushes.
 _TILE_PX = 64
+#: Neighbouring tiles of a row processed as one block (its frame's cost is shared).
+_RUN_TILES = 8
 #: Frame (px, even, ≥ 3) of the atlas tiles for the pushes: pyrDown reads 2 px around each pixel.
 _LOW_HALO = 4
 #: Pixels per atlas batch.
@@ -895,44 +897,62 @@ def _low_block(Eb, Sb, ws, luts, scale, n_exact, atom_lo):
     return parts
 
 
-def _atlas(src, S, margin, tiles, halo, ws, block):
-    """Run ``block(Eb, Sb)`` on canvas tiles (_TILE_PX square) stacked in batches.
+def _runs(tiles, longest: int | None = None) -> list:
+    """Tiles (ty, tx) in row order → runs (ty, tx, n) of n ≤ ``longest`` (default _RUN_TILES)
+    neighbours in a row."""
+    longest = _RUN_TILES if longest is None else longest
+    runs = []
+    for ty, tx in tiles:
+        if runs and runs[-1][0] == ty and runs[-1][1] + runs[-1][2] == tx and runs[-1][2] < longest:
+            runs[-1] = (ty, runs[-1][1], runs[-1][2] + 1)
+        else:
+            runs.append((ty, tx, 1))
+    return runs
 
-    Each tile's own pixels are the sources; they sit ``halo`` px inside a zero frame, as deep as
-    anything ``block`` spreads, so the stacked tiles do not interact and each tile's results can
-    be added back in full (overlap-add). Yields (index in batch, frame size, canvas origin of the
-    frame, results) per tile.
+
+def _atlas(src, S, margin, tiles, halo, ws, block):
+    """Run ``block(Eb, Sb)`` on runs of canvas tiles (_TILE_PX square, up to _RUN_TILES side by
+    side in a row) stacked in batches of runs of one length.
+
+    Each run's own pixels are the sources; they sit ``halo`` px inside a zero frame, as deep as
+    anything ``block`` spreads, so the stacked runs do not interact and each run's results can be
+    added back in full (overlap-add); a run shares its frame's cost among its tiles. Yields
+    (index in batch, frame size (rows, columns), canvas origin of the frame, results) per run.
     """
     T = _TILE_PX
-    R = T + 2 * halo
     H, W = S.shape
     Hc, Wc = H + 2 * margin, W + 2 * margin
-    per = max(1, _ATLAS_BATCH_PX // (R * R))
-    for b0 in range(0, len(tiles), per):
-        batch = tiles[b0:b0 + per]
-        Eb = ws.get("atlas_e", (len(batch) * R, R, 4))
-        Sb = ws.get("atlas_s", (len(batch) * R, R))
-        Eb.fill(0.0)
-        Sb.fill(0.0)
-        for i, (ty, tx) in enumerate(batch):
-            y0, x0 = ty * T, tx * T
-            y1, x1 = min(Hc, y0 + T), min(Wc, x0 + T)
-            ys, xs = _canvas_index(y0, y1, margin, H), _canvas_index(x0, x1, margin, W)
-            r0 = i * R + halo
-            Eb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = src[ys][:, xs]
-            Sb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = S[ys][:, xs]
-        results = block(Eb, Sb)
-        for i, (ty, tx) in enumerate(batch):
-            yield i, R, (ty * T - halo, tx * T - halo), results
+    runs = _runs(tiles)
+    for n in sorted({r[2] for r in runs}):
+        group = [r for r in runs if r[2] == n]
+        Rh, Rw = T + 2 * halo, n * T + 2 * halo
+        per = max(1, _ATLAS_BATCH_PX // (Rh * Rw))
+        for b0 in range(0, len(group), per):
+            batch = group[b0:b0 + per]
+            Eb = ws.get("atlas_e", (len(batch) * Rh, Rw, 4))
+            Sb = ws.get("atlas_s", (len(batch) * Rh, Rw))
+            Eb.fill(0.0)
+            Sb.fill(0.0)
+            for i, (ty, tx, _) in enumerate(batch):
+                y0, x0 = ty * T, tx * T
+                y1, x1 = min(Hc, y0 + T), min(Wc, x0 + n * T)
+                ys, xs = _canvas_index(y0, y1, margin, H), _canvas_index(x0, x1, margin, W)
+                r0 = i * Rh + halo
+                Eb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = src[ys][:, xs]
+                Sb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = S[ys][:, xs]
+            results = block(Eb, Sb)
+            for i, (ty, tx, _) in enumerate(batch):
+                yield i, (Rh, Rw), (ty * T - halo, tx * T - halo), results
 
 
-def _add_block(dst, part, i: int, R: int, y0: int, x0: int, op=cv2.add) -> None:
-    """dst[y0:y0 + R, x0:x0 + R] (op)= part[i R:(i + 1) R], clipped to dst."""
+def _add_block(dst, part, i: int, R, y0: int, x0: int, op=cv2.add) -> None:
+    """dst[y0:y0 + Rh, x0:x0 + Rw] (op)= part[i Rh:(i + 1) Rh, :Rw], clipped to dst; R = (Rh, Rw)."""
+    Rh, Rw = R
     H, W = dst.shape[:2]
-    a0, a1, b0, b1 = max(0, y0), min(H, y0 + R), max(0, x0), min(W, x0 + R)
+    a0, a1, b0, b1 = max(0, y0), min(H, y0 + Rh), max(0, x0), min(W, x0 + Rw)
     if a0 < a1 and b0 < b1:
         d = dst[a0:a1, b0:b1]
-        op(d, part[i * R + a0 - y0:i * R + a1 - y0, b0 - x0:b1 - x0], dst=d)
+        op(d, part[i * Rh + a0 - y0:i * Rh + a1 - y0, b0 - x0:b1 - x0], dst=d)
 
 
 def _atom_pass(plan, r, P, mom, ws, pool: _Pool):
@@ -1015,14 +1035,15 @@ def _atom_pass(plan, r, P, mom, ws, pool: _Pool):
 
 
 class _TileSum:
-    """A sparse (h, w, 4) image: a sum of square blocks, each the i-th of a stacked batch array,
-    at a position (clipped to the image). What the low tiles push to an exact level."""
+    """A sparse (h, w, 4) image: a sum of blocks (R = (rows, columns)), each the i-th of a stacked
+    batch array, at a position (clipped to the image). What the low tiles push to an exact
+    level."""
 
     def __init__(self, shape):
         self.shape = tuple(shape)
         self._blocks = []
 
-    def append(self, batch: np.ndarray, i: int, R: int, y0: int, x0: int) -> None:
+    def append(self, batch: np.ndarray, i: int, R, y0: int, x0: int) -> None:
         self._blocks.append((batch, i, R, y0, x0))
 
     def add_into(self, dst: np.ndarray) -> np.ndarray:
@@ -1235,9 +1256,9 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
                 if i == 0:  # a new batch: keep its exact levels' blocks (the buffers are reused)
                     kept = [part.copy() for part in parts[:n_exact]]
                 for j, part in zip(range(F, F + n_exact), kept):
-                    exact[j].append(part, i, R // 2, y0 // 2, x0 // 2)
+                    exact[j].append(part, i, (R[0] // 2, R[1] // 2), y0 // 2, x0 // 2)
                 for (dst, op), part in zip(targets, parts[n_exact:]):
-                    _add_block(dst, part, i, R // 2, y0 // 2, x0 // 2, op)
+                    _add_block(dst, part, i, (R[0] // 2, R[1] // 2), y0 // 2, x0 // 2, op)
         return exact, P, mom
 
     # Then the low pixels' pushes run in a second thread while the full-resolution levels run
@@ -1312,8 +1333,9 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
       skewness) before the level weights are taken. X, Z and V follow Y's split there.
     - The full-resolution work and the exact pushes only concern pixels below 5 px, which lie
       beside strong edges: they run on the _TILE_PX tiles that hold such pixels, each in a zero
-      frame as deep as its spread, stacked into one image (an atlas) per batch and added back
-      (the exact levels' pushes are kept as those tiles' blocks, not as whole images). Level
+      frame as deep as its spread (neighbouring tiles of a row, up to _RUN_TILES, share one
+      frame), stacked into one image (an atlas) per batch and added back (the exact levels'
+      pushes are kept as those blocks, not as whole images). Level
       weights there come from tables over σ with 32766 samples, read at the nearest one.
     - The canvas push runs on two threads by row strips; then the full-resolution levels run in
       this thread while a second one pushes the low pixels' energy down (the two share no

@@ -431,3 +431,31 @@ def test_measurement_helpers_literal():
     assert D.edge_width_10_90_px(ramp) == pytest.approx(7.2, abs=1e-9)
     x = np.arange(60)
     assert D.grating_contrast(5.0 + np.sin(2 * np.pi * x / 6.0), 6.0) == pytest.approx(0.2)
+
+
+def test_tiles_are_grouped_in_runs_along_rows():
+    tiles = [(0, 0), (0, 1), (0, 2), (0, 4), (1, 0), (1, 1), (2, 5)]
+    assert D._runs(tiles, 2) == [(0, 0, 2), (0, 2, 1), (0, 4, 1), (1, 0, 2), (2, 5, 1)]
+    assert D._runs(tiles, 8) == [(0, 0, 3), (0, 4, 1), (1, 0, 2), (2, 5, 1)]
+    assert D._runs([], 8) == []
+
+
+def test_result_does_not_depend_on_how_tiles_are_grouped(monkeypatch):
+    img = small_scene(150, 300)
+    sigma = D.detail_sigma_edgestopping(img, fov_deg=FOV_DEG * 300 / WIDTH_PX / 2)
+    seen = []
+    real_runs = D._runs
+
+    def spy(tiles, longest=None):
+        out = real_runs(tiles, longest)
+        seen.extend(n for _, _, n in out)
+        return out
+
+    monkeypatch.setattr(D, "_runs", spy)
+    runs = D.blur_variable_gaussian(img, sigma)
+    assert max(seen) > 1  # the scene has runs of several tiles
+    monkeypatch.setattr(D, "_RUN_TILES", 1)
+    seen.clear()
+    single = D.blur_variable_gaussian(img, sigma)
+    assert max(seen) == 1
+    np.testing.assert_allclose(runs, single, rtol=1e-5, atol=1e-7 * float(np.abs(single).max()))
