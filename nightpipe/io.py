@@ -1050,9 +1050,16 @@ def write_exr(
 
     if dtype == "half":
         over = 0
-        # Two reductions first; the (slower) count only when something does exceed the range.
-        flat = pixels.reshape(-1)
-        if flat.size and (np.fmax.reduce(flat) > HALF_MAX or np.fmin.reduce(flat) < -HALF_MAX):
+        # The extremes first (NaN left out); the (slower) count only when something does exceed
+        # the range.
+        flat = pixels.reshape(pixels.shape[0], -1)
+        if flat.size >= 16 and flat.dtype == np.float32 and flat.flags["C_CONTIGUOUS"]:
+            lo, hi = cv2.minMaxLoc(flat)[:2]  # one pass, vectorised
+        elif flat.size:
+            lo, hi = np.fmin.reduce(flat, axis=None), np.fmax.reduce(flat, axis=None)
+        else:
+            lo = hi = 0.0
+        if hi > HALF_MAX or lo < -HALF_MAX:
             with np.errstate(invalid="ignore"):
                 over = int(np.count_nonzero(np.abs(pixels) > HALF_MAX))
         if over:

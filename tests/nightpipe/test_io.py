@@ -721,3 +721,16 @@ def test_tall_half_scanline_file_read_in_bands_keeps_pixels_and_windows(tmp_path
     np.testing.assert_array_equal(img.extra["mask"], want[..., 4])
     assert img.data_window == (5, -7, 37, 601)
     assert img.display_window == (0, 0, 50, 590)
+
+
+@pytest.mark.parametrize("shape", [(40, 50, 4), (1, 1, 4)])
+def test_half_write_counts_values_beyond_the_half_range(tmp_path, shape):
+    x = np.full(shape, 0.5, np.float32)
+    x.reshape(-1)[0] = np.nan  # NaN is not out of range
+    warnings = nio.write_xyzv_exr(tmp_path / "ok.exr", x, dtype="half")
+    assert not any("half-float range" in w for w in warnings)
+    x.reshape(-1)[1:3] = [1e6, -7e4]  # two beyond ±65504 (and stored as ±inf)
+    warnings = nio.write_xyzv_exr(tmp_path / "over.exr", x, dtype="half")
+    assert [w for w in warnings if "2 values exceed the half-float range" in w]
+    back = nio.read_image(tmp_path / "over.exr").xyzv.reshape(-1)
+    assert back[1] == np.inf and back[2] == -np.inf and np.isnan(back[0])
