@@ -330,6 +330,17 @@ def fresh_caches(tmp_path, monkeypatch):
         cache.cache_clear()
 
 
+def _as_a_new_process_without(G, monkeypatch, func: str, what: str) -> None:
+    """Empty the in-memory caches (as in a new process) and make ``G.func`` fail if called."""
+    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
+        cache.cache_clear()
+
+    def fail(*args, **kwargs):
+        raise AssertionError(f"{what} despite the disk cache")
+
+    monkeypatch.setattr(G, func, fail)
+
+
 def _two_stars():
     img = _star_image(h=96, w=160, x=40, xyzv=(1.0, 2.0, 3.0, 4.0), background=1e-3)
     img[60, 120] += np.float32(0.5)
@@ -343,13 +354,7 @@ def test_decomposition_is_cached_on_disk_and_reused(fresh_caches, monkeypatch):
     files = sorted(folder.glob("glare-split-*.npz"))
     assert len(files) == 1
     # a new process: empty memory caches, the kernel must not be rebuilt
-    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
-        cache.cache_clear()
-
-    def no_build(*args, **kwargs):
-        raise AssertionError("kernel rebuilt despite the disk cache")
-
-    monkeypatch.setattr(G, "_split_kernel", no_build)
+    _as_a_new_process_without(G, monkeypatch, "_split_kernel", "kernel rebuilt")
     np.testing.assert_array_equal(glare(img, fov_deg=fov, psf="scotopic"), built)
     # other parameters are other entries
     monkeypatch.undo()
@@ -426,13 +431,7 @@ def test_kernel_spectra_are_cached_on_disk_memory_mapped_and_pruned(fresh_caches
     built = glare(img, fov_deg=fov, psf="scotopic")
     files = sorted(folder.glob("glare-spectra-*.npy"))
     assert files  # one per far level
-    for cache in (G._kernel_bases, G._kernel_cached, G._split_cached, G._spectra_cached):
-        cache.cache_clear()
-
-    def no_dft(*args, **kwargs):
-        raise AssertionError("kernel spectrum recomputed despite the disk cache")
-
-    monkeypatch.setattr(G, "_kernel_spectrum", no_dft)
+    _as_a_new_process_without(G, monkeypatch, "_kernel_spectrum", "kernel spectrum recomputed")
     np.testing.assert_array_equal(glare(img, fov_deg=fov, psf="scotopic"), built)
     loaded = G._spectra_cached.cache_info().currsize
     assert loaded == len(files)
