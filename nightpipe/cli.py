@@ -656,9 +656,9 @@ def keep_freed_memory() -> bool:
 def _single_thread_blas() -> None:
     """One BLAS thread for the grade program, unless the user chose (set before numpy loads).
 
-    The grade does no large matrix products, but numpy's OpenBLAS starts a worker per core that
-    spins after the small ones (3 % of a 4K grade's CPU samples, taken from the stages' threads;
-    measured 0.02-0.03 s of the grade's time)."""
+    The grade does no large matrix products, yet numpy's OpenBLAS worker thread showed as 3 % of
+    a 4K grade's CPU samples (blas_thread_server), taken from the stages' threads; one thread
+    measured 0.02-0.03 s faster on the 4K grade."""
     if "numpy" not in sys.modules:
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

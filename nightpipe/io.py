@@ -357,20 +357,20 @@ def _read_half_bands(inp, k: int, spec) -> np.ndarray | None:
         band = inp.read_scanlines(k, 0, spec.y + r0, spec.y + r1, spec.z, 0, nc, "half")
         if band is None:
             return None
-        band = np.asarray(band).reshape(r1 - r0, w * nc)
-        cv2.multiply(band, 1.0, dst=out[r0:r1].reshape(r1 - r0, w * nc), dtype=cv2.CV_32F)
+        _cast_pixels(np.asarray(band).reshape(r1 - r0, w, nc), np.float32, out=out[r0:r1])
     return out
 
 
-def _cast_pixels(pixels: np.ndarray, dtype) -> np.ndarray:
-    """float16 ⇄ float32 copy of ``pixels``, bit for bit what numpy's cast gives (round to nearest
-    even; ±inf, NaN and −0 kept), by OpenCV (vectorised and multi-threaded, several times faster
-    than numpy's cast on a 4K frame)."""
+def _cast_pixels(pixels: np.ndarray, dtype, out: np.ndarray | None = None) -> np.ndarray:
+    """float16 ⇄ float32 copy of ``pixels`` (into ``out``, C-contiguous, if given), bit for bit
+    what numpy's cast gives (round to nearest even; ±inf, NaN and −0 kept), by OpenCV (measured on
+    a 4K XYZV frame: 0.04 s to half where numpy's cast takes 0.11 s)."""
+    out = np.empty(pixels.shape, dtype) if out is None else out
     flat = pixels.reshape(pixels.shape[0], -1) if pixels.ndim > 1 else pixels.reshape(1, -1)
     if flat.size < 16 or not flat.flags["C_CONTIGUOUS"]:  # OpenCV reads ≤ 4 values as a scalar
         with np.errstate(over="ignore"):
-            return pixels.astype(dtype)
-    out = np.empty(pixels.shape, dtype)
+            np.copyto(out, pixels, casting="unsafe")
+        return out
     depth = cv2.CV_16F if np.dtype(dtype) == np.float16 else cv2.CV_32F
     cv2.multiply(flat, 1.0, dst=out.reshape(flat.shape), dtype=depth)  # × 1 keeps −0 and NaN
     return out
@@ -540,8 +540,9 @@ def read_image(
             raise ImageIOError(f"{path}: volume images (depth {spec.depth}) are not supported")
         if not inp.seek_subimage(k, 0):
             raise ImageIOError(f"{path}: cannot seek to part {k}: {inp.geterror()}")
-        # An all-half file is read as half and widened here: OIIO's own conversion to float is
-        # single-threaded and writes twice the fresh memory (measured on a 4K XYZV frame).
+        # An all-half file is read as half and widened here (measured, first read of a 4K XYZV
+        # frame: 0.28-0.59 s as float, 0.16 s as half; the float read writes twice the fresh
+        # memory).
         # Scanline files go in bands of rows, so that the half data never exists as a whole.
         all_half = _all_channels(spec, oiio.HALF)
         if (all_half and spec.tile_width == 0 and spec.depth <= 1 and spec.height > _READ_BAND_ROWS
@@ -784,7 +785,8 @@ def _oiio_write(path: str, tmp: str, spec: oiio.ImageSpec, pixels: np.ndarray) -
         if not out.open(tmp, spec):
             raise ImageIOError(f"{path}: cannot open for writing: {out.geterror().strip()}")
         if spec.format.basetype == oiio.HALF and pixels.dtype == np.float32:
-            pixels = _cast_pixels(pixels, np.float16)  # OIIO's own conversion: single-threaded
+            # measured on a 4K frame: OIIO writes it from float in 0.31-0.41 s, from half 0.25 s
+            pixels = _cast_pixels(pixels, np.float16)
         if not out.write_image(pixels):
             raise ImageIOError(f"{path}: write failed: {out.geterror().strip()}")
     finally:

@@ -259,8 +259,8 @@ def _zeros(shape) -> np.ndarray:
 
     # NOTE: not np.zeros: for fresh memory calloc skips the writes, the first read of each page
     # (the accumulator's first add) maps the shared zero page and the first write then replaces it,
-    # which flushes the TLB of every CPU running the process. On the VMs measured here those
-    # flushes were a third of a 4K grade's CPU time.
+    # which flushes the TLB of every CPU running the process. On the VM measured here those
+    # flushes were about a quarter of a 4K grade's CPU samples.
     """
     a = np.empty(shape, np.float32)
     a.fill(0.0)
