@@ -350,6 +350,15 @@ def doctor():
     click.echo(f"nightpipe {__version__} (Python {sys.version.split()[0]})")
     for name, ver in rows:
         click.echo(f"  {name:<32} {ver}")
+    from .stages import _native
+
+    if not _native.available():
+        kern = "not built (no C compiler at install): the stages use OpenCV, about 0.1 s slower at 4K"
+    elif _native.kernels() is None:
+        kern = f"built, turned off by {_native.ENV}=0"
+    else:
+        kern = "built, in use"
+    click.echo(f"  {'compiled kernels':<32} {kern}")
     try:
         import OpenImageIO as oiio
 

@@ -402,7 +402,10 @@ def _blueshift_xyz(xyz: np.ndarray, strength: float) -> np.ndarray:
     xyzv = np.empty((1, flat.shape[0], 4), dtype=np.float32)
     xyzv[0, :, :3] = flat
     xyzv[0, :, 3] = color.estimate_V_Larson1997(flat)
-    out = _blueshift.blueshift_Jensen2001(xyzv, strength=strength)
+    # The OpenCV formulation of the stage, always: the baked files must not depend on whether the
+    # compiled kernels were built (the two differ by float32 rounding, enough to move a code value).
+    out = np.empty_like(xyzv)
+    _blueshift._blueshift_rows(xyzv, out, strength, *_blueshift.XY_NIGHT_BLUE)
     return out[0, :, :3].reshape(np.shape(xyz))
 
 

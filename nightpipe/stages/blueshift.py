@@ -22,6 +22,7 @@ import math
 import cv2
 import numpy as np
 
+from . import _native
 from ._common import as_xyzv, check_out
 
 __all__ = [
@@ -109,6 +110,15 @@ def blueshift_Jensen2001(
         out = np.empty(src.shape, dtype=np.float32)
     else:
         check_out(out, src.shape)
+    kern = _native.kernels()
+    if kern is not None and src.flags["C_CONTIGUOUS"]:
+        # The same formulas fused into one pass (nightpipe/_kernels.c): 0.02-0.03 s on a 4K frame
+        # where the OpenCV bands below take 0.08-0.09 s (both on two threads).
+        span = LOG10_Y_PHOTOPIC - LOG10_Y_SCOTOPIC
+        a, b = 1.0 / (span * _LN10), -LOG10_Y_SCOTOPIC / span
+        _native.on_two_threads(lambda y0, y1: kern.blueshift(
+            src[y0:y1], out[y0:y1], strength, xb, yb, a, b, SCOTOPIC_TO_PHOTOPIC_Y), src.shape[0])
+        return out
     _parallel_rows(lambda a, b: _blueshift_rows(src[a:b], out[a:b], strength, xb, yb), src.shape[0],
                    src.shape[1])
     return out
@@ -140,11 +150,17 @@ def _blueshift_rows(src: np.ndarray, out: np.ndarray, strength: float, xb: float
     cv2.add(u, -LOG10_Y_SCOTOPIC / span, dst=u)
     cv2.threshold(u, 0.0, 0.0, cv2.THRESH_TOZERO, dst=u)  # NaN → 0 too
     cv2.threshold(u, 1.0, 0.0, cv2.THRESH_TRUNC, dst=u)
+    # s = u²(3 − 2u) and 1 − s = (1 − u)²(1 + 2u) each in its own factored form, so that neither
+    # w = strength (1 − s) nor 1 − w = (1 − strength) + strength s comes from a difference that
+    # cancels (near photopic, s → 1, and near scotopic, w → 1)
     s = cv2.addWeighted(u, -2.0, u, 0.0, 3.0)  # 3 − 2u
     cv2.multiply(s, u, dst=s)
-    cv2.multiply(s, u, dst=s)  # s = u²(3 − 2u)
-    w = cv2.addWeighted(s, -strength, s, 0.0, strength)  # w = strength (1 − s)
-    one_w = cv2.subtract(1.0, w, dst=s)
+    cv2.multiply(s, u, dst=s)
+    v = cv2.subtract(1.0, u)
+    w = cv2.addWeighted(u, 2.0 * strength, u, 0.0, strength)  # strength (1 + 2u)
+    cv2.multiply(w, v, dst=w)
+    cv2.multiply(w, v, dst=w)
+    one_w = cv2.addWeighted(s, strength, s, 0.0, 1.0 - strength, dst=s)
     Wt = cv2.add(cv2.add(X, Y), Z)
     bad = cv2.compare(Wt, 0.0, cv2.CMP_GT)
     Ys = Y

@@ -143,6 +143,12 @@ def test_version_doctor_and_subprocess_entry(tmp_path):
     assert r.returncode == 0 and "0.1.0" in r.stdout
     r = subprocess.run(NIGHTPIPE + ["doctor"], capture_output=True, text=True)
     assert r.returncode == 0 and "openimageio" in r.stdout and "OCIO" in r.stdout
+    from nightpipe.stages import _native
+
+    assert ("compiled kernels                 built, in use" in r.stdout) == _native.available()
+    off = subprocess.run(NIGHTPIPE + ["doctor"], capture_output=True, text=True,
+                         env={**os.environ, _native.ENV: "0"})
+    assert "compiled kernels" in off.stdout and "in use" not in off.stdout
     r = subprocess.run(NIGHTPIPE + ["grade", str(tmp_path / "nope.exr"), "-o", str(tmp_path / "x.png")],
                        capture_output=True, text=True)
     assert r.returncode == 1 and r.stderr.startswith("nightpipe: error:") and "Traceback" not in r.stderr

@@ -5,6 +5,9 @@ import pytest
 
 from nightpipe.stages.blueshift import blueshift_Jensen2001, mesopic_weight_Jensen2001
 
+# Every test here runs with the compiled kernel and with the OpenCV formulation.
+pytestmark = pytest.mark.usefixtures("kernel_path")
+
 
 def px(X, Y, Z, V):
     return np.array([[[X, Y, Z, V]]], np.float32)
@@ -135,3 +138,4 @@ def test_matches_the_papers_formulas_in_float64_on_random_pixels():
         want = np.stack([xn * Yn / yn, Yn, (1 - xn - yn) * Yn / yn, V], axis=-1).reshape(30, 100, 4)
         got = blueshift_Jensen2001(img.astype(np.float32), strength=strength, xb=xb, yb=yb)
         np.testing.assert_allclose(got, want, rtol=2e-5)
+

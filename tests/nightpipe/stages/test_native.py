@@ -1,0 +1,52 @@
+"""The compiled kernels (nightpipe/_kernels.c) against the stages' OpenCV formulations."""
+
+import numpy as np
+import pytest
+
+from nightpipe.stages import _native
+from nightpipe.stages.blueshift import blueshift_Jensen2001
+
+pytestmark = pytest.mark.skipif(not _native.available(), reason="nightpipe._kernels was not built")
+
+
+
+def test_compiled_kernel_matches_the_opencv_formulation(monkeypatch):
+    rng = np.random.default_rng(5)
+    x = (10.0 ** rng.uniform(-6, 3, (257, 301, 4))).astype(np.float32)
+    x[..., :3] *= rng.choice([1.0, -1.0], (257, 301, 3), p=[0.95, 0.05]).astype(np.float32)
+    specials = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-38, 1e-45, 3e38, 1e-30, 1e-2, 10**0.6]
+    flat = x.reshape(-1, 4)
+    for i, v in enumerate(specials):  # each special value in each channel, beside ordinary ones
+        flat[7 * i:7 * i + 4] = 0.5
+        for c in range(4):
+            flat[7 * i + c, c] = v
+    flat[200:200 + len(specials), 1] = specials  # and as the luminance of coloured pixels
+    outs = {}
+    for path in ("0", "1"):
+        monkeypatch.setenv(_native.ENV, path)
+        for strength, xb, yb in ((1.0, 0.25, 0.25), (0.35, 0.2, 0.3)):
+            outs[path, strength] = blueshift_Jensen2001(x, strength=strength, xb=xb, yb=yb)
+    for strength in (1.0, 0.35):
+        a, b = outs["1", strength], outs["0", strength]
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        assert np.array_equal(np.isinf(a), np.isinf(b))
+        ok = np.isfinite(a) & np.isfinite(b)
+        positive = ok & (x[..., :3] > 0).all(axis=2, keepdims=True)
+        # the two logarithms differ by ~1e-7; pixels with a negative X, Y or Z (W cancels) amplify it
+        np.testing.assert_allclose(a[positive], b[positive], rtol=3e-5, atol=1e-37)
+        np.testing.assert_allclose(a[ok], b[ok], rtol=1e-3, atol=1e-37)
+
+
+def test_compiled_logarithm():
+    from nightpipe import _kernels
+
+    v = np.concatenate([np.geomspace(1e-30, 3e38, 200001), [1.0, 2.0, 0.5, np.sqrt(2.0)]]
+                       ).astype(np.float32)
+    got = np.empty_like(v)
+    _kernels.ln(v, got)
+    want = np.log(v.astype(np.float64))
+    np.testing.assert_allclose(got, want, rtol=3e-7, atol=2e-7)
+    special = np.array([0.0, -1.0, np.nan, 1e-40, np.inf], np.float32)
+    _kernels.ln(special, got[:5])
+    np.testing.assert_allclose(got[:4], np.log(1e-30), rtol=1e-6)  # clamped to 1e-30
+    assert got[4] == pytest.approx(128 * np.log(2.0))  # +inf: finite, above every finite log
