@@ -13,6 +13,7 @@
 #include <Python.h>
 
 #include <math.h>
+#include <stdlib.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -89,6 +90,119 @@ static void blueshift_px(const float *restrict src, float *restrict dst, Py_ssiz
     }
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the dense push of nightpipe/stages/detail.py (_dense_push), fused.
+ *
+ * The canvas is the image mirrored by M px on every side (half-sample symmetric, BORDER_REFLECT);
+ * per canvas pixel the 8 values (X, Y, Z, V, m0, m1, m2, m3), m0 = |Y| + 1e-30,
+ * m_k = m_{k−1} · x, x = max(σ² · inv_vtop, lo); out: cv2.pyrDown of the first four into P and of
+ * the moments into mom (both (h2, w2, 4), h2 = ⌈Hc/2⌉, w2 = ⌈Wc/2⌉), with the 5-tap binomial
+ * [1 4 6 4 1]/16 on each axis and BORDER_REFLECT at the canvas edges: output rows [i0, i1).
+ */
+
+/* Half-sample symmetric reflection of i into [0, n) (OpenCV BORDER_REFLECT, any distance). */
+static inline Py_ssize_t reflect(Py_ssize_t i, Py_ssize_t n) {
+    Py_ssize_t period = 2 * n;
+    i %= period;
+    if (i < 0)
+        i += period;
+    return i >= n ? period - 1 - i : i;
+}
+
+/* Image row or column of canvas position c (canvas length nc = n + 2m), for c in [−2, nc + 2). */
+static inline Py_ssize_t canvas_to_image(Py_ssize_t c, Py_ssize_t m, Py_ssize_t n) {
+    Py_ssize_t nc = n + 2 * m;
+    return reflect(reflect(c, nc) - m, n);
+}
+
+/* The 8 values of one canvas row (image row y), at canvas columns −2 … Wc + 1: vals[(c + 2)·8 + k]. */
+NP_CLONES
+static void push_values_row(const float *restrict src, const float *restrict S, Py_ssize_t W,
+                            const Py_ssize_t *restrict col, Py_ssize_t ncol, float inv_vtop,
+                            float lo, float *restrict vals) {
+    for (Py_ssize_t c = 0; c < ncol; c++) {
+        const Py_ssize_t x = col[c];
+        const float *p = src + 4 * x;
+        const float s = S[x];
+        float t = (s * s) * inv_vtop;
+        t = t > lo ? t : lo;
+        const float y = p[1];
+        const float m0 = (y < 0.0f ? -y : y) + 1e-30f;
+        float *v = vals + 8 * c;
+        v[0] = p[0];
+        v[1] = p[1];
+        v[2] = p[2];
+        v[3] = p[3];
+        v[4] = m0;
+        v[5] = m0 * t;
+        v[6] = v[5] * t;
+        v[7] = v[6] * t;
+    }
+}
+
+/* Horizontal 5-tap binomial at stride 2: out[j·8 + k], j in [0, w2), from vals (offset 2). */
+NP_CLONES
+static void push_hfilter_row(const float *restrict vals, Py_ssize_t w2, float *restrict out) {
+    for (Py_ssize_t j = 0; j < w2; j++) {
+        const float *v = vals + 8 * (2 * j); /* canvas column 2j − 2 */
+        float *o = out + 8 * j;
+        for (int k = 0; k < 8; k++)
+            o[k] = (v[16 + k] * 6.0f + (v[8 + k] + v[24 + k]) * 4.0f) + (v[k] + v[32 + k]);
+    }
+}
+
+static int dense_push(const float *src, const float *S, Py_ssize_t H, Py_ssize_t W, Py_ssize_t M,
+                      float inv_vtop, float lo, float *P, float *mom, Py_ssize_t i0,
+                      Py_ssize_t i1) {
+    const Py_ssize_t Hc = H + 2 * M, Wc = W + 2 * M, w2 = (Wc + 1) / 2;
+    const Py_ssize_t ncol = 2 * w2 + 3; /* canvas columns −2 … 2 w2 (≥ Wc + 1) */
+    Py_ssize_t *col = malloc(sizeof(Py_ssize_t) * ncol);
+    float *vals = malloc(sizeof(float) * 8 * ncol);
+    float *ring = malloc(sizeof(float) * 8 * w2 * 5);
+    Py_ssize_t ring_row[5] = {PY_SSIZE_T_MIN, PY_SSIZE_T_MIN, PY_SSIZE_T_MIN, PY_SSIZE_T_MIN,
+                              PY_SSIZE_T_MIN};
+    if (!col || !vals || !ring) {
+        free(col);
+        free(vals);
+        free(ring);
+        return -1;
+    }
+    for (Py_ssize_t c = 0; c < ncol; c++)
+        col[c] = canvas_to_image(c - 2, M, W);
+    for (Py_ssize_t i = i0; i < i1; i++) {
+        const float *rows[5];
+        for (int a = 0; a < 5; a++) {
+            Py_ssize_t r = reflect(2 * i - 2 + a, Hc); /* canvas row, reflected at the canvas */
+            int slot = (int)(((2 * i - 2 + a) % 5 + 5) % 5);
+            float *dst = ring + 8 * w2 * slot;
+            if (ring_row[slot] != 2 * i - 2 + a) {
+                Py_ssize_t y = canvas_to_image(r, M, H);
+                push_values_row(src + 4 * W * y, S + W * y, W, col, ncol, inv_vtop, lo, vals);
+                push_hfilter_row(vals, w2, dst);
+                ring_row[slot] = 2 * i - 2 + a;
+            }
+            rows[a] = dst;
+        }
+        float *pr = P + 4 * w2 * i, *mr = mom + 4 * w2 * i;
+        for (Py_ssize_t j = 0; j < w2; j++) {
+            float o[8];
+            for (int k = 0; k < 8; k++) {
+                const Py_ssize_t q = 8 * j + k;
+                o[k] = ((rows[2][q] * 6.0f + (rows[1][q] + rows[3][q]) * 4.0f) +
+                        (rows[0][q] + rows[4][q])) * (1.0f / 256.0f);
+            }
+            for (int k = 0; k < 4; k++) {
+                pr[4 * j + k] = o[k];
+                mr[4 * j + k] = o[4 + k];
+            }
+        }
+    }
+    free(col);
+    free(vals);
+    free(ring);
+    return 0;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -130,6 +244,52 @@ static PyObject *py_blueshift(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_dense_push(PyObject *self, PyObject *args) {
+    PyObject *src_o, *S_o, *P_o, *mom_o;
+    Py_ssize_t H, W, M, i0, i1;
+    float inv_vtop, lo;
+    if (!PyArg_ParseTuple(args, "OOnnnffOOnn:dense_push", &src_o, &S_o, &H, &W, &M, &inv_vtop,
+                          &lo, &P_o, &mom_o, &i0, &i1))
+        return NULL;
+    if (H < 1 || W < 1 || M < 0) {
+        PyErr_SetString(PyExc_ValueError, "dense_push: bad image size or margin");
+        return NULL;
+    }
+    const Py_ssize_t h2 = (H + 2 * M + 1) / 2, w2 = (W + 2 * M + 1) / 2;
+    if (i0 < 0 || i1 > h2 || i0 > i1) {
+        PyErr_SetString(PyExc_ValueError, "dense_push: output rows out of range");
+        return NULL;
+    }
+    Py_buffer src, S, P, mom;
+    if (get_floats(src_o, &src, 0, 4 * H * W, "dense_push src") < 0)
+        return NULL;
+    if (get_floats(S_o, &S, 0, H * W, "dense_push S") < 0)
+        goto fail_src;
+    if (get_floats(P_o, &P, 1, 4 * h2 * w2, "dense_push P") < 0)
+        goto fail_S;
+    if (get_floats(mom_o, &mom, 1, 4 * h2 * w2, "dense_push mom") < 0)
+        goto fail_P;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = dense_push((const float *)src.buf, (const float *)S.buf, H, W, M, inv_vtop, lo,
+                    (float *)P.buf, (float *)mom.buf, i0, i1);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&mom);
+    PyBuffer_Release(&P);
+    PyBuffer_Release(&S);
+    PyBuffer_Release(&src);
+    if (rc < 0)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+fail_P:
+    PyBuffer_Release(&P);
+fail_S:
+    PyBuffer_Release(&S);
+fail_src:
+    PyBuffer_Release(&src);
+    return NULL;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -155,6 +315,10 @@ static PyMethodDef methods[] = {
     {"blueshift", py_blueshift, METH_VARARGS,
      "blueshift(src, dst, strength, xb, yb, a, b, k): the §3.1 shift of n XYZV pixels (float32, "
      "n·4 values each; dst may be src). u = clip(ln(max(Y, 1e-30))·a + b, 0, 1)."},
+    {"dense_push", py_dense_push, METH_VARARGS,
+     "dense_push(src, S, H, W, M, inv_vtop, lo, P, mom, i0, i1): pyrDown of the M-mirrored canvas "
+     "of src (H, W, 4) into P and of its |Y|-weighted moments of max(S² inv_vtop, lo) into mom, "
+     "output rows [i0, i1) (see detail.py, _dense_push)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

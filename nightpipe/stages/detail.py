@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from . import _native
 from ._common import as_xyzv, pixels_per_degree
 from .blueshift import LOG10_Y_PHOTOPIC, LOG10_Y_SCOTOPIC
 
@@ -1170,6 +1171,11 @@ def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace, P, 
     w2 = (Wc + 1) // 2
     vtop = v[plan.n_real - 1]
     lo = v[plan.first_atom] / vtop
+    kern = _native.kernels()
+    if kern is not None:  # the same, fused in one pass (no canvas copy): 0.06 → 0.035 s at 4K
+        _native.on_two_threads(lambda i0, i1: kern.dense_push(
+            src, S, H, W, M, 1.0 / vtop, lo, P, mom, i0, i1), P.shape[0])
+        return
 
     def strip(y0, y1, ys, ye, ws):
         n = ye - ys

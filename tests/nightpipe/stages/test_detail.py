@@ -18,6 +18,9 @@ from nightpipe.stages import detail as D
 from nightpipe.stages._common import pixels_per_degree
 from nightpipe.stages.blueshift import mesopic_weight_Jensen2001
 
+# Every test here runs with the compiled kernels and with the OpenCV formulations.
+pytestmark = pytest.mark.usefixtures("kernel_path")
+
 FOV_DEG = 20.0  # over 512 px: 25.34 px/degree at the centre
 WIDTH_PX = 512
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from nightpipe.stages import _native
+from nightpipe.stages import detail as D
 from nightpipe.stages.blueshift import blueshift_Jensen2001
 
 pytestmark = pytest.mark.skipif(not _native.available(), reason="nightpipe._kernels was not built")
@@ -50,3 +51,23 @@ def test_compiled_logarithm():
     _kernels.ln(special, got[:5])
     np.testing.assert_allclose(got[:4], np.log(1e-30), rtol=1e-6)  # clamped to 1e-30
     assert got[4] == pytest.approx(128 * np.log(2.0))  # +inf: finite, above every finite log
+
+
+@pytest.mark.parametrize("shape,margin", [((37, 53), 10), ((3, 2), 7), ((64, 65), 0), ((1, 1), 4)])
+def test_dense_push_matches_the_opencv_formulation(monkeypatch, shape, margin):
+    rng = np.random.default_rng(3)
+    H, W = shape
+    src = (10.0 ** rng.uniform(-4, 2, (H, W, 4))).astype(np.float32)
+    src[..., 1] *= rng.choice([1.0, -1.0], (H, W)).astype(np.float32)  # |Y| weights the moments
+    S = rng.uniform(0.0, 9.0, (H, W)).astype(np.float32)
+    plan = D._plan_levels(9.0, (256, 256), D.LEVEL_RATIO)  # a plan with atoms; the margin set here
+    plan = D._Plan(**{**plan.__dict__, "margin": margin})
+    h2, w2 = (H + 2 * margin + 1) // 2, (W + 2 * margin + 1) // 2
+    got = {}
+    for path in ("0", "1"):
+        monkeypatch.setenv(_native.ENV, path)
+        P, mom = np.full((h2, w2, 4), np.nan, np.float32), np.full((h2, w2, 4), np.nan, np.float32)
+        D._dense_push(src, S, plan, D._Workspace(), P, mom)
+        got[path] = (P, mom)
+    for a, b in zip(got["1"], got["0"]):  # float32 sums of terms of both signs: atol by scale
+        np.testing.assert_allclose(a, b, rtol=2e-6, atol=1e-6 * float(np.abs(b).max()))
