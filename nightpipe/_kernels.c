@@ -203,6 +203,244 @@ static int dense_push(const float *src, const float *S, Py_ssize_t H, Py_ssize_t
     return 0;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the low pixels' pushes of nightpipe/stages/detail.py (_low_block), fused.
+ *
+ * For an atlas E (n, R, 4) with σ map S (n, R): per pixel the level weights w_c = lut[k][c] (lut:
+ * (N, nl), the weights of one sample side by side),
+ * k = round-half-even(S · scale) clamped to the table (cv2.remap INTER_NEAREST, BORDER_REPLICATE),
+ * c < nl; the parts E · w_c (c < nl) and, with moments, (|Y| + 1e-30) · w_{nl−1} · lo^m
+ * (m = 0..3, given as lo_pow); each part brought down by cv2.pyrDown (5-tap binomial, default
+ * border BORDER_REFLECT_101) into out[c] (n/2, R/2, 4), n and R even.
+ */
+
+static inline Py_ssize_t reflect101(Py_ssize_t i, Py_ssize_t n) {
+    if (n == 1)
+        return 0;
+    Py_ssize_t period = 2 * n - 2;
+    i %= period;
+    if (i < 0)
+        i += period;
+    return i >= n ? period - i : i;
+}
+
+NP_CLONES
+static void low_values_row(const float *restrict E, const float *restrict S, Py_ssize_t R,
+                           const float *restrict lut, Py_ssize_t N, int nl, float scale,
+                           const float *restrict lo_pow, int moments, int C4,
+                           float *restrict vals) {
+    const float top = (float)(N - 1);
+    for (Py_ssize_t x = 0; x < R; x++) {
+        float c = S[x] * scale;
+        c = c > 0.0f ? c : 0.0f;
+        c = c < top ? c : top;
+        /* round half to even, exact for 0 ≤ c < 2^23 in the default rounding mode */
+        const Py_ssize_t k = (Py_ssize_t)((c + 8388608.0f) - 8388608.0f);
+        const float *e = E + 4 * x;
+        const float *wk = lut + (Py_ssize_t)nl * k; /* the nl weights of sample k, side by side */
+        float *v = vals + (Py_ssize_t)C4 * x;
+        for (int p = 0; p < nl; p++) {
+            const float w = wk[p];
+            v[4 * p] = e[0] * w;
+            v[4 * p + 1] = e[1] * w;
+            v[4 * p + 2] = e[2] * w;
+            v[4 * p + 3] = e[3] * w;
+        }
+        if (moments) {
+            const float y = e[1];
+            const float t = ((y < 0.0f ? -y : y) + 1e-30f) * wk[nl - 1];
+            v[4 * nl] = t * lo_pow[0];
+            v[4 * nl + 1] = t * lo_pow[1];
+            v[4 * nl + 2] = t * lo_pow[2];
+            v[4 * nl + 3] = t * lo_pow[3];
+        }
+    }
+}
+
+/* out[q] = (6 c + 4 (b + d)) + (a + e), q < Q: the binomial's five taps on rows of values. */
+NP_CLONES
+static void binomial5(const float *restrict a, const float *restrict b, const float *restrict c,
+                      const float *restrict d, const float *restrict e, Py_ssize_t Q,
+                      float *restrict out) {
+    for (Py_ssize_t q = 0; q < Q; q++)
+        out[q] = (c[q] * 6.0f + (b[q] + d[q]) * 4.0f) + (a[q] + e[q]);
+}
+
+/* Horizontal 5-tap binomial at stride 2 with BORDER_REFLECT_101: out[j·C4 + q], j < R/2. */
+static void low_hfilter_row(const float *restrict vals, Py_ssize_t R, Py_ssize_t C4,
+                            float *restrict out) {
+    const Py_ssize_t r2 = R / 2;
+    for (Py_ssize_t j = 0; j < r2; j++) {
+        const Py_ssize_t x = 2 * j;
+        binomial5(vals + C4 * reflect101(x - 2, R), vals + C4 * reflect101(x - 1, R),
+                  vals + C4 * x, vals + C4 * reflect101(x + 1, R),
+                  vals + C4 * reflect101(x + 2, R), C4, out + C4 * j);
+    }
+}
+
+/* Vertical 5-tap binomial of five filtered rows, with the 1/256 of both passes: t[q], q < Q. */
+NP_CLONES
+static void low_vfilter_row(const float *const rows[5], Py_ssize_t Q, float *restrict t) {
+    const float *restrict r0 = rows[0], *restrict r1 = rows[1], *restrict r2 = rows[2],
+                          *restrict r3 = rows[3], *restrict r4 = rows[4];
+    for (Py_ssize_t q = 0; q < Q; q++)
+        t[q] = ((r2[q] * 6.0f + (r1[q] + r3[q]) * 4.0f) + (r0[q] + r4[q])) * (1.0f / 256.0f);
+}
+
+static int low_push(const float *E, const float *S, Py_ssize_t n, Py_ssize_t R, const float *lut,
+                    Py_ssize_t N, int nl, float scale, const float *lo_pow, int moments,
+                    float *out) {
+    const int nparts = nl + (moments ? 1 : 0), C4 = 4 * nparts;
+    const Py_ssize_t n2 = n / 2, r2 = R / 2;
+    float *vals = malloc(sizeof(float) * C4 * R);
+    float *ring = malloc(sizeof(float) * C4 * r2 * 5);
+    Py_ssize_t ring_row[5] = {-1, -1, -1, -1, -1};
+    if (!vals || !ring) {
+        free(vals);
+        free(ring);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n2; i++) {
+        const float *rows[5];
+        for (int a = 0; a < 5; a++) {
+            const Py_ssize_t r = reflect101(2 * i - 2 + a, n);
+            const int slot = (int)(r % 5);
+            float *dst = ring + (Py_ssize_t)C4 * r2 * slot;
+            if (ring_row[slot] != r) {
+                low_values_row(E + 4 * R * r, S + R * r, R, lut, N, nl, scale, lo_pow, moments, C4,
+                               vals);
+                low_hfilter_row(vals, R, C4, dst);
+                ring_row[slot] = r;
+            }
+            rows[a] = dst;
+        }
+        low_vfilter_row(rows, (Py_ssize_t)C4 * r2, vals);
+        for (int p = 0; p < nparts; p++) {
+            float *o = out + (p * n2 + i) * r2 * 4;
+            const float *t = vals + 4 * p;
+            for (Py_ssize_t j = 0; j < r2; j++)
+                memcpy(o + 4 * j, t + (Py_ssize_t)C4 * j, 4 * sizeof(float));
+        }
+    }
+    free(vals);
+    free(ring);
+    return 0;
+}
+
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the σ map's per-pixel part (nightpipe/stages/detail.py, _sigma_map's strips).
+ *
+ * l = ln(min(max(G_1px ∗ Y, floor), 1e30)) (G: the 9-tap kernel given, BORDER_REFLECT; NaN → floor),
+ * g = |∇l| by central differences (one-sided at the image's edges),
+ * σ = max(0, g · alpha + sigma0) · (1 − s), 1 − s = 1 + u²(2u − 3), u = clip(l · sa + sb, 0, 1),
+ * not_edge = 255 where g < g_strong, else 0 (when a buffer is given). Rows [y0, y1); returns the
+ * smallest l there.
+ */
+
+/* Y of image row y (channel 1 of src), blurred along the row by the 9-tap kernel k into out. */
+NP_CLONES
+static void smooth_row(const float *restrict src, Py_ssize_t W, const float *restrict k,
+                       float *restrict pad, float *restrict out) {
+    for (Py_ssize_t x = 0; x < 4; x++) { /* the 4 columns beyond each edge, reflected */
+        pad[x] = src[4 * reflect(x - 4, W) + 1];
+        pad[W + 4 + x] = src[4 * reflect(W + x, W) + 1];
+    }
+    for (Py_ssize_t x = 0; x < W; x++)
+        pad[x + 4] = src[4 * x + 1];
+    for (Py_ssize_t x = 0; x < W; x++) {
+        const float *p = pad + x;
+        out[x] = (((k[4] * p[4] + k[3] * (p[3] + p[5])) + k[2] * (p[2] + p[6])) +
+                  k[1] * (p[1] + p[7])) + k[0] * (p[0] + p[8]);
+    }
+}
+
+/* l of one row from the nine row-smoothed rows around it. */
+NP_CLONES
+static void log_row(const float *const r[9], Py_ssize_t W, const float *restrict k, float floor_,
+                    float *restrict l) {
+    for (Py_ssize_t x = 0; x < W; x++) {
+        float v = (((k[4] * r[4][x] + k[3] * (r[3][x] + r[5][x])) + k[2] * (r[2][x] + r[6][x])) +
+                   k[1] * (r[1][x] + r[7][x])) + k[0] * (r[0][x] + r[8][x]);
+        v = v > floor_ ? v : floor_; /* NaN too */
+        v = v < 1e30f ? v : 1e30f;
+        l[x] = np_ln(v);
+    }
+}
+
+NP_CLONES
+static float sigma_row(const float *restrict up, const float *restrict mid,
+                       const float *restrict down, Py_ssize_t W, float alpha, float sigma0,
+                       float g_strong, float sa, float sb, float *restrict sig,
+                       unsigned char *restrict not_edge) {
+    float lo = INFINITY;
+    for (Py_ssize_t x = 0; x < W; x++) {
+        const Py_ssize_t xl = x > 0 ? x - 1 : 0, xr = x + 1 < W ? x + 1 : W - 1;
+        const float gx = mid[xr] - mid[xl], gy = down[x] - up[x];
+        const float g = sqrtf(gx * gx + gy * gy);
+        float s = g * alpha + sigma0;
+        s = s > 0.0f ? s : 0.0f;
+        float u = mid[x] * sa + sb;
+        u = u < 1.0f ? u : 1.0f;
+        u = u > 0.0f ? u : 0.0f;
+        float f = u * 2.0f - 3.0f;
+        f = f * u;
+        f = f * u;
+        sig[x] = s * (f + 1.0f);
+        if (not_edge)
+            not_edge[x] = g < g_strong ? 255 : 0;
+        lo = mid[x] < lo ? mid[x] : lo;
+    }
+    return lo;
+}
+
+static int sigma_rows(const float *src, Py_ssize_t H, Py_ssize_t W, const float *k, float floor_,
+                      float alpha, float sigma0, float g_strong, float sa, float sb, float *sig,
+                      unsigned char *not_edge, Py_ssize_t y0, Py_ssize_t y1, float *lo_out) {
+    /* rings: 9 row-smoothed rows (key: image row, reflected) and 3 rows of l (key: row) */
+    float *mem = malloc(sizeof(float) * ((W + 8) + 9 * W + 3 * W));
+    if (!mem)
+        return -1;
+    float *pad = mem, *sm = mem + (W + 8), *lr = sm + 9 * W;
+    Py_ssize_t sm_key[9], l_key[3];
+    for (int i = 0; i < 9; i++)
+        sm_key[i] = -1;
+    for (int i = 0; i < 3; i++)
+        l_key[i] = PY_SSIZE_T_MIN;
+    float lo = INFINITY;
+    for (Py_ssize_t y = y0; y < y1; y++) {
+        const float *lrow[3];
+        for (int d = -1; d <= 1; d++) { /* l at rows y − 1, y, y + 1 (clamped: one-sided ends) */
+            Py_ssize_t yy = y + d < 0 ? 0 : (y + d >= H ? H - 1 : y + d);
+            int slot = (int)(((yy % 3) + 3) % 3);
+            if (l_key[slot] != yy) {
+                const float *r[9];
+                for (int a = 0; a < 9; a++) {
+                    Py_ssize_t ry = reflect(yy - 4 + a, H);
+                    int ss = (int)(ry % 9);
+                    if (sm_key[ss] != ry) {
+                        smooth_row(src + 4 * W * ry, W, k, pad, sm + W * ss);
+                        sm_key[ss] = ry;
+                    }
+                    r[a] = sm + W * ss;
+                }
+                log_row(r, W, k, floor_, lr + W * slot);
+                l_key[slot] = yy;
+            }
+            lrow[d + 1] = lr + W * slot;
+        }
+        /* central differences: rows y ± 1, one-sided at the top and bottom */
+        const float *up = lrow[0], *down = lrow[2];
+        if (H == 1)
+            up = down = lrow[1];
+        float l = sigma_row(up, lrow[1], down, W, alpha, sigma0, g_strong, sa, sb, sig + W * y,
+                            not_edge ? not_edge + W * y : NULL);
+        lo = l < lo ? l : lo;
+    }
+    free(mem);
+    *lo_out = lo;
+    return 0;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -216,6 +454,24 @@ static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n
     if (n >= 0 && view->len / 4 < n) {
         PyErr_Format(PyExc_ValueError, "%s: %zd floats needed, buffer has %zd", name, n,
                      view->len / 4);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* A uint8 buffer, as get_floats. */
+static int get_bytes(PyObject *obj, Py_buffer *view, Py_ssize_t n, const char *name) {
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
+        return -1;
+    if (view->itemsize != 1 || view->format == NULL ||
+        (strcmp(view->format, "B") != 0 && strcmp(view->format, "b") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a uint8 buffer", name);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    if (view->len < n) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes needed, buffer has %zd", name, n, view->len);
         PyBuffer_Release(view);
         return -1;
     }
@@ -290,6 +546,100 @@ fail_src:
     return NULL;
 }
 
+static PyObject *py_low_push(PyObject *self, PyObject *args) {
+    PyObject *E_o, *S_o, *lut_o, *out_o, *lo_o;
+    Py_ssize_t n, R, N;
+    int nl;
+    float scale;
+    if (!PyArg_ParseTuple(args, "OOnnOnifOO:low_push", &E_o, &S_o, &n, &R, &lut_o, &N, &nl, &scale,
+                          &lo_o, &out_o))
+        return NULL;
+    if (n < 2 || R < 2 || n % 2 || R % 2 || N < 1 || nl < 1) {
+        PyErr_SetString(PyExc_ValueError, "low_push: n and R must be even and ≥ 2, N and nl ≥ 1");
+        return NULL;
+    }
+    int moments = lo_o != Py_None;
+    float lo_pow[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+    if (moments) {
+        if (!PyArg_ParseTuple(lo_o, "ffff", &lo_pow[0], &lo_pow[1], &lo_pow[2], &lo_pow[3]))
+            return NULL;
+    }
+    const Py_ssize_t nparts = nl + moments;
+    Py_buffer E, S, lut, out;
+    if (get_floats(E_o, &E, 0, 4 * n * R, "low_push E") < 0)
+        return NULL;
+    if (get_floats(S_o, &S, 0, n * R, "low_push S") < 0)
+        goto fail_E;
+    if (get_floats(lut_o, &lut, 0, (Py_ssize_t)nl * N, "low_push lut") < 0)
+        goto fail_S;
+    if (get_floats(out_o, &out, 1, nparts * (n / 2) * (R / 2) * 4, "low_push out") < 0)
+        goto fail_lut;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = low_push((const float *)E.buf, (const float *)S.buf, n, R, (const float *)lut.buf, N, nl,
+                  scale, lo_pow, moments, (float *)out.buf);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&lut);
+    PyBuffer_Release(&S);
+    PyBuffer_Release(&E);
+    if (rc < 0)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+fail_lut:
+    PyBuffer_Release(&lut);
+fail_S:
+    PyBuffer_Release(&S);
+fail_E:
+    PyBuffer_Release(&E);
+    return NULL;
+}
+
+static PyObject *py_sigma_rows(PyObject *self, PyObject *args) {
+    PyObject *src_o, *k_o, *sig_o, *ne_o;
+    Py_ssize_t H, W, y0, y1;
+    float floor_, alpha, sigma0, g_strong, sa, sb;
+    if (!PyArg_ParseTuple(args, "OnnOffffffOOnn:sigma_rows", &src_o, &H, &W, &k_o, &floor_, &alpha,
+                          &sigma0, &g_strong, &sa, &sb, &sig_o, &ne_o, &y0, &y1))
+        return NULL;
+    if (H < 1 || W < 1 || y0 < 0 || y1 > H || y0 > y1) {
+        PyErr_SetString(PyExc_ValueError, "sigma_rows: bad size or rows");
+        return NULL;
+    }
+    Py_buffer src, k, sig, ne;
+    int has_ne = ne_o != Py_None;
+    if (get_floats(src_o, &src, 0, 4 * H * W, "sigma_rows src") < 0)
+        return NULL;
+    if (get_floats(k_o, &k, 0, 9, "sigma_rows kernel") < 0)
+        goto fail_src;
+    if (get_floats(sig_o, &sig, 1, H * W, "sigma_rows sigma") < 0)
+        goto fail_k;
+    if (has_ne && get_bytes(ne_o, &ne, H * W, "sigma_rows not_edge") < 0)
+        goto fail_sig;
+    int rc;
+    float lo;
+    Py_BEGIN_ALLOW_THREADS
+    rc = sigma_rows((const float *)src.buf, H, W, (const float *)k.buf, floor_, alpha, sigma0,
+                    g_strong, sa, sb, (float *)sig.buf, has_ne ? (unsigned char *)ne.buf : NULL,
+                    y0, y1, &lo);
+    Py_END_ALLOW_THREADS
+    if (has_ne)
+        PyBuffer_Release(&ne);
+    PyBuffer_Release(&sig);
+    PyBuffer_Release(&k);
+    PyBuffer_Release(&src);
+    if (rc < 0)
+        return PyErr_NoMemory();
+    return PyFloat_FromDouble(lo);
+fail_sig:
+    PyBuffer_Release(&sig);
+fail_k:
+    PyBuffer_Release(&k);
+fail_src:
+    PyBuffer_Release(&src);
+    return NULL;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -319,6 +669,15 @@ static PyMethodDef methods[] = {
      "dense_push(src, S, H, W, M, inv_vtop, lo, P, mom, i0, i1): pyrDown of the M-mirrored canvas "
      "of src (H, W, 4) into P and of its |Y|-weighted moments of max(S² inv_vtop, lo) into mom, "
      "output rows [i0, i1) (see detail.py, _dense_push)."},
+    {"low_push", py_low_push, METH_VARARGS,
+     "low_push(E, S, n, R, lut, N, nl, scale, lo_pow, out): the parts pyrDown(E · w_c), c < nl, "
+     "w_c = lut[round(S · scale)][c] (lut: (N, nl)), and with lo_pow = (1, lo, lo², lo³) (else None) the moments "
+     "pyrDown((|Y| + 1e-30) · w_{nl−1} · lo^m), into out (nl [+1], n/2, R/2, 4) (detail.py, "
+     "_low_block)."},
+    {"sigma_rows", py_sigma_rows, METH_VARARGS,
+     "sigma_rows(src, H, W, kernel9, floor, alpha, sigma0, g_strong, sa, sb, sigma, not_edge, y0, "
+     "y1): rows [y0, y1) of the σ map of src (H, W, 4) and of not_edge (uint8, or None); returns "
+     "the smallest ln-luminance there (detail.py, _sigma_map)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

@@ -454,8 +454,23 @@ def _sigma_map(src, fov_deg, sigma0_deg, g_strong, strength, clearance, ws=None)
             cv2.compare(g, g_strong_raw, cv2.CMP_LT, dst=not_edge[y0:y1])
         return lo
 
-    # The per-strip OpenCV calls are too small for OpenCV to split them itself.
-    ln_min = min(_on_two_threads(strip, list(_strips(H, W, _SIGMA_HALO)), ws))
+    kern = _native.kernels()
+    if kern is not None and src.flags["C_CONTIGUOUS"]:
+        # The same per pixel in one compiled pass over each half (0.065 → 0.03 s at 4K)
+        g9 = cv2.getGaussianKernel(2 * int(math.ceil(_TRUNCATE_SIGMAS * GRADIENT_SMOOTHING_PX)) + 1,
+                                   GRADIENT_SMOOTHING_PX, cv2.CV_32F).ravel()
+        if g9.size != 9:  # the kernel's reach is fixed in the compiled code
+            raise AssertionError("detail: the compiled σ map expects a 9-tap smoothing kernel")
+        span = LOG10_Y_PHOTOPIC - LOG10_Y_SCOTOPIC
+        los = []
+        _native.on_two_threads(lambda y0, y1: los.append(kern.sigma_rows(
+            src, H, W, g9, LUMINANCE_FLOOR_CD_M2, -sigma0_px / g_strong_raw, sigma0_px,
+            g_strong_raw, 1.0 / (span * _LN10), -LOG10_Y_SCOTOPIC / span, sigma, not_edge,
+            y0, y1)), H)
+        ln_min = min(los)
+    else:
+        # The per-strip OpenCV calls are too small for OpenCV to split them itself.
+        ln_min = min(_on_two_threads(strip, list(_strips(H, W, _SIGMA_HALO)), ws))
     if ln_min >= LOG10_Y_PHOTOPIC * _LN10:  # all photopic: s = 1, σ = 0
         sigma.fill(0.0)
         return sigma
@@ -1251,16 +1266,29 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
         levels; their part taken out of the atoms')."""
         targets = [(P, cv2.subtract), (mom, cv2.subtract)] if atoms else []
         if low_rows:
-            luts = _luts_replicated(low_rows)
             lo = v[X] / v[plan.n_real - 1] if atoms else None
+            kern = _native.kernels()
+            if kern is not None:  # all parts of a block in one compiled pass, into a new array
+                lut = np.ascontiguousarray(np.asarray(low_rows, np.float32).T)
+                lo_pow = (1.0, lo, lo**2, lo**3) if atoms else None
 
-            def low(Eb, Sb):
-                return _low_block(Eb, Sb, ws, luts, scale, n_exact, lo)
+                def low(Eb, Sb):
+                    n, R = Sb.shape
+                    out = np.empty((len(low_rows) + atoms, n // 2, R // 2, 4), np.float32)
+                    kern.low_push(Eb, Sb, n, R, lut, lut.shape[0], lut.shape[1], scale, lo_pow,
+                                  out)
+                    return list(out)
+            else:
+                luts = _luts_replicated(low_rows)
+
+                def low(Eb, Sb):
+                    return _low_block(Eb, Sb, ws, luts, scale, n_exact, lo)
 
             kept = None
             for i, R, (y0, x0), parts in _atlas(src, S, M, low_tiles, _LOW_HALO, ws, low):
                 if i == 0:  # a new batch: keep its exact levels' blocks (the buffers are reused)
-                    kept = [part.copy() for part in parts[:n_exact]]
+                    kept = (parts[:n_exact] if kern is not None
+                            else [part.copy() for part in parts[:n_exact]])
                 for j, part in zip(range(F, F + n_exact), kept):
                     exact[j].append(part, i, (R[0] // 2, R[1] // 2), y0 // 2, x0 // 2)
                 for (dst, op), part in zip(targets, parts[n_exact:]):

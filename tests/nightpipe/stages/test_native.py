@@ -71,3 +71,22 @@ def test_dense_push_matches_the_opencv_formulation(monkeypatch, shape, margin):
         got[path] = (P, mom)
     for a, b in zip(got["1"], got["0"]):  # float32 sums of terms of both signs: atol by scale
         np.testing.assert_allclose(a, b, rtol=2e-6, atol=1e-6 * float(np.abs(b).max()))
+
+
+@pytest.mark.parametrize("shape", [(61, 97), (1, 7), (9, 1), (2, 3)])
+def test_sigma_map_matches_the_opencv_formulation(monkeypatch, shape):
+    rng = np.random.default_rng(4)
+    H, W = shape
+    img = (10.0 ** rng.uniform(-4, 1, (H, W, 4))).astype(np.float32)
+    img[: H // 2, : W // 2] *= 50.0  # a strong edge (photopic on one side)
+    img.reshape(-1, 4)[::17] = 0.0  # black pixels (the luminance floor)
+    img.reshape(-1, 4)[5::23, 1] = np.nan  # NaN luminance: treated as black
+    got = {}
+    for path in ("0", "1"):
+        monkeypatch.setenv(_native.ENV, path)
+        got[path, "edge"] = D.detail_sigma_edgestopping(img, fov_deg=20.0)
+        got[path, "paper"] = D.detail_sigma_Jensen2001(img, fov_deg=20.0, strength=0.7)
+    for method in ("edge", "paper"):
+        a, b = got["1", method], got["0", method]
+        assert np.isfinite(a).all() and np.isfinite(b).all()
+        np.testing.assert_allclose(a, b, rtol=0, atol=2e-4)  # px; the logarithms differ by ~1e-7
