@@ -55,6 +55,7 @@ from __future__ import annotations
 import concurrent.futures
 import inspect
 import math
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -926,6 +927,47 @@ def _runs(tiles, longest: int | None = None) -> list:
     return runs
 
 
+def _atlas_batches(tiles, halo: int) -> list:
+    """Tiles (ty, tx) → batches (frame size (rows, columns), runs (ty, tx, n)): runs of n ≤
+    _RUN_TILES neighbours in a row, of one length per batch, about _ATLAS_BATCH_PX per batch."""
+    T = _TILE_PX
+    runs = _runs(tiles)
+    batches = []
+    for n in sorted({r[2] for r in runs}):
+        group = [r for r in runs if r[2] == n]
+        Rh, Rw = T + 2 * halo, n * T + 2 * halo
+        per = max(1, _ATLAS_BATCH_PX // (Rh * Rw))
+        batches += [((Rh, Rw), group[b0:b0 + per]) for b0 in range(0, len(group), per)]
+    return batches
+
+
+def _atlas_fill(src, S, margin, R, batch, halo, ws):
+    """The stacked frames of one batch: (E, S) of shape (len · Rh, Rw, 4) and (len · Rh, Rw), each
+    run's canvas pixels ``halo`` px inside its zero frame."""
+    T = _TILE_PX
+    H, W = S.shape
+    Hc, Wc = H + 2 * margin, W + 2 * margin
+    Rh, Rw = R
+    Eb = ws.get("atlas_e", (len(batch) * Rh, Rw, 4))
+    Sb = ws.get("atlas_s", (len(batch) * Rh, Rw))
+    Eb.fill(0.0)
+    Sb.fill(0.0)
+    for i, (ty, tx, n) in enumerate(batch):
+        y0, x0 = ty * T, tx * T
+        y1, x1 = min(Hc, y0 + T), min(Wc, x0 + n * T)
+        ys, xs = _canvas_index(y0, y1, margin, H), _canvas_index(x0, x1, margin, W)
+        r0 = i * Rh + halo
+        Eb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = src[ys][:, xs]
+        Sb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = S[ys][:, xs]
+    return Eb, Sb
+
+
+def _atlas_origins(batch, halo: int):
+    """(index in batch, canvas origin of the frame) of each run of a batch."""
+    T = _TILE_PX
+    return [(i, (ty * T - halo, tx * T - halo)) for i, (ty, tx, _) in enumerate(batch)]
+
+
 def _atlas(src, S, margin, tiles, halo, ws, block):
     """Run ``block(Eb, Sb)`` on runs of canvas tiles (_TILE_PX square, up to _RUN_TILES side by
     side in a row) stacked in batches of runs of one length.
@@ -935,30 +977,10 @@ def _atlas(src, S, margin, tiles, halo, ws, block):
     added back in full (overlap-add); a run shares its frame's cost among its tiles. Yields
     (index in batch, frame size (rows, columns), canvas origin of the frame, results) per run.
     """
-    T = _TILE_PX
-    H, W = S.shape
-    Hc, Wc = H + 2 * margin, W + 2 * margin
-    runs = _runs(tiles)
-    for n in sorted({r[2] for r in runs}):
-        group = [r for r in runs if r[2] == n]
-        Rh, Rw = T + 2 * halo, n * T + 2 * halo
-        per = max(1, _ATLAS_BATCH_PX // (Rh * Rw))
-        for b0 in range(0, len(group), per):
-            batch = group[b0:b0 + per]
-            Eb = ws.get("atlas_e", (len(batch) * Rh, Rw, 4))
-            Sb = ws.get("atlas_s", (len(batch) * Rh, Rw))
-            Eb.fill(0.0)
-            Sb.fill(0.0)
-            for i, (ty, tx, _) in enumerate(batch):
-                y0, x0 = ty * T, tx * T
-                y1, x1 = min(Hc, y0 + T), min(Wc, x0 + n * T)
-                ys, xs = _canvas_index(y0, y1, margin, H), _canvas_index(x0, x1, margin, W)
-                r0 = i * Rh + halo
-                Eb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = src[ys][:, xs]
-                Sb[r0:r0 + y1 - y0, halo:halo + x1 - x0] = S[ys][:, xs]
-            results = block(Eb, Sb)
-            for i, (ty, tx, _) in enumerate(batch):
-                yield i, (Rh, Rw), (ty * T - halo, tx * T - halo), results
+    for R, batch in _atlas_batches(tiles, halo):
+        results = block(*_atlas_fill(src, S, margin, R, batch, halo, ws))
+        for i, origin in _atlas_origins(batch, halo):
+            yield i, R, origin, results
 
 
 def _add_block(dst, part, i: int, R, y0: int, x0: int, op=cv2.add) -> None:
@@ -1295,21 +1317,63 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
                     _add_block(dst, part, i, (R[0] // 2, R[1] // 2), y0 // 2, x0 // 2, op)
         return exact, P, mom
 
-    # Then the low pixels' pushes run in a second thread while the full-resolution levels run
-    # here: they share no output (cv2 releases the GIL; each thread has its own scratch).
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        coarse_side = pool.submit(pushes, _Workspace()) if coarse else None
-        out = _zeros((H, W, 4))
-        kernels = {1: _gaussian_kernel(lv[1])}
-        kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
-        luts = _luts_replicated(table[:F])
+    # Then the low pixels' pushes run in a second thread while the full-resolution levels' batches
+    # run here; when the pushes are done the second thread takes batches too (cv2 and the kernels
+    # release the GIL; each thread has its own scratch). The pushes share no output with the
+    # full-resolution side, and the batches' results are added to ``out`` here, in batch order,
+    # whichever thread computed them: the result is that of a single thread, bit for bit.
+    out = _zeros((H, W, 4))
+    kernels = {1: _gaussian_kernel(lv[1])}
+    kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
+    luts = _luts_replicated(table[:F])
+    batches = _atlas_batches(fine_tiles, plan.halo)
+    lock = threading.Lock()
+    order = iter(range(len(batches)))
 
-        def fine(Eb, Sb):
-            return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels)
+    def take():
+        with lock:
+            return next(order, None)
 
-        for i, R, (y0, x0), acc in _atlas(src, S, M, fine_tiles, plan.halo, ws, fine):
+    def fine(k, ws):
+        R, batch = batches[k]
+        Eb, Sb = _atlas_fill(src, S, M, R, batch, plan.halo, ws)
+        return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels)  # in ws: copy to keep
+
+    ready = {}  # results by batch, computed and not yet added
+
+    def helper(ws):
+        res = pushes(ws) if coarse else ({}, None, None)
+        while (k := take()) is not None:
+            ready[k] = fine(k, ws).copy()
+        return res
+
+    added = 0
+
+    def add(k, acc):
+        R, batch = batches[k]
+        for i, (y0, x0) in _atlas_origins(batch, plan.halo):
             _add_block(out, acc, i, R, y0 - M, x0 - M)
-        exact, P, mom = coarse_side.result() if coarse else ({}, None, None)
+
+    def add_ready():
+        nonlocal added
+        while added in ready:
+            add(added, ready.pop(added))
+            added += 1
+
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        other = pool.submit(helper, _Workspace())
+        while (k := take()) is not None:
+            acc = fine(k, ws)
+            add_ready()
+            if k == added:
+                add(k, acc)
+                added += 1
+            else:
+                ready[k] = acc.copy()
+        exact, P, mom = other.result()
+    add_ready()
+    if added != len(batches):  # every batch is computed and added once
+        raise AssertionError(f"detail: {added} of {len(batches)} full-resolution batches added")
     if not coarse:
         return out
 
