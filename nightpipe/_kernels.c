@@ -441,6 +441,52 @@ static int sigma_rows(const float *src, Py_ssize_t H, Py_ssize_t W, const float 
     return 0;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Ward: the log-average's sums (nightpipe/stages/ward.py, adaptation_luminance_logaverage):
+ * Σ ln Y and the count over the positive finite Y of n values at a stride (in floats). The logs
+ * are float32 (as numpy's), summed in float32 by 16 lanes over 256 values, then in float64.
+ */
+/* ln y for any positive finite float32, subnormals included (scaled by 2^24 first). */
+static inline float ln_positive(float y) {
+    const int sub = y < 1.17549435e-38f;
+    return np_ln(sub ? y * 16777216.0f : y) - (sub ? 16.6355323f : 0.0f); /* 24 ln 2 */
+}
+
+NP_CLONES
+static void log_sum(const float *restrict Y, Py_ssize_t n, Py_ssize_t stride, double *sum,
+                    Py_ssize_t *count) {
+    double total = 0.0;
+    Py_ssize_t good = 0;
+    for (Py_ssize_t c0 = 0; c0 < n; c0 += 256) {
+        const Py_ssize_t c1 = c0 + 256 < n ? c0 + 256 : n;
+        float lane[16] = {0};
+        int cnt[16] = {0};
+        Py_ssize_t i = c0;
+        for (; i + 16 <= c1; i += 16) {
+            for (int j = 0; j < 16; j++) {
+                const float y = Y[(i + j) * stride];
+                const int ok = y > 0.0f && y <= 3.40282347e38f;
+                lane[j] += ok ? ln_positive(ok ? y : 1.0f) : 0.0f;
+                cnt[j] += ok;
+            }
+        }
+        for (; i < c1; i++) {
+            const float y = Y[i * stride];
+            const int ok = y > 0.0f && y <= 3.40282347e38f;
+            lane[0] += ok ? ln_positive(ok ? y : 1.0f) : 0.0f;
+            cnt[0] += ok;
+        }
+        double part = 0.0;
+        for (int j = 0; j < 16; j++) {
+            part += lane[j];
+            good += cnt[j];
+        }
+        total += part;
+    }
+    *sum = total;
+    *count = good;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -640,6 +686,27 @@ fail_src:
     return NULL;
 }
 
+static PyObject *py_log_sum(PyObject *self, PyObject *args) {
+    PyObject *src_o;
+    Py_ssize_t offset, n, stride;
+    if (!PyArg_ParseTuple(args, "Onnn:log_sum", &src_o, &offset, &n, &stride))
+        return NULL;
+    if (offset < 0 || n < 0 || stride < 1) {
+        PyErr_SetString(PyExc_ValueError, "log_sum: bad offset, count or stride");
+        return NULL;
+    }
+    Py_buffer src;
+    if (get_floats(src_o, &src, 0, n ? offset + (n - 1) * stride + 1 : 0, "log_sum src") < 0)
+        return NULL;
+    double sum;
+    Py_ssize_t count;
+    Py_BEGIN_ALLOW_THREADS
+    log_sum((const float *)src.buf + offset, n, stride, &sum, &count);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&src);
+    return Py_BuildValue("dn", sum, count);
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -678,6 +745,9 @@ static PyMethodDef methods[] = {
      "sigma_rows(src, H, W, kernel9, floor, alpha, sigma0, g_strong, sa, sb, sigma, not_edge, y0, "
      "y1): rows [y0, y1) of the σ map of src (H, W, 4) and of not_edge (uint8, or None); returns "
      "the smallest ln-luminance there (detail.py, _sigma_map)."},
+    {"log_sum", py_log_sum, METH_VARARGS,
+     "log_sum(src, offset, n, stride) -> (Σ ln y, count) over the positive finite values "
+     "y = src[offset + i·stride], i < n (ward.py, the log-average)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["ENV", "kernels", "available", "on_two_threads"]
+__all__ = ["ENV", "kernels", "available", "on_two_threads", "strided_floats"]
 
 #: Environment variable: ``0`` makes every stage use its OpenCV formulation.
 ENV = "NIGHTPIPE_NATIVE"
@@ -46,3 +46,31 @@ def on_two_threads(fn, n_rows: int, min_rows: int = 64) -> None:
         other = helper.submit(fn, mid, n_rows)
         fn(0, mid)
         other.result()
+
+
+def strided_floats(a):
+    """(base, offset, n, stride) such that the float32 values of ``a``, in C order, are
+    base[offset + i · stride], i < n, with ``base`` a C-contiguous float32 array (the one ``a`` is a
+    view of: a channel of an image, for example); None when ``a`` is not laid out that way."""
+    import numpy as np
+
+    if not isinstance(a, np.ndarray) or a.dtype != np.float32 or a.size == 0:
+        return None
+    base = a
+    while isinstance(base.base, np.ndarray):
+        base = base.base
+    if not (base.dtype == np.float32 and base.flags["C_CONTIGUOUS"]):
+        return None
+    step = a.strides[-1] if a.ndim else 4
+    if step <= 0 or step % 4:
+        return None
+    for k in range(a.ndim - 1):  # every axis continues the last one's stride
+        if a.strides[k] != a.shape[k + 1] * a.strides[k + 1]:
+            return None
+    start = a.__array_interface__["data"][0] - base.__array_interface__["data"][0]
+    if start < 0 or start % 4:
+        return None
+    offset, stride = start // 4, step // 4
+    if offset + (a.size - 1) * stride >= base.size:
+        return None
+    return base, offset, a.size, stride

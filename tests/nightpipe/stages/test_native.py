@@ -90,3 +90,25 @@ def test_sigma_map_matches_the_opencv_formulation(monkeypatch, shape):
         a, b = got["1", method], got["0", method]
         assert np.isfinite(a).all() and np.isfinite(b).all()
         np.testing.assert_allclose(a, b, rtol=0, atol=2e-4)  # px; the logarithms differ by ~1e-7
+
+
+def test_log_average_matches_numpy(monkeypatch):
+    from nightpipe.stages.ward import adaptation_luminance_logaverage as logavg
+
+    rng = np.random.default_rng(6)
+    img = (10.0 ** rng.uniform(-5, 3, (300, 411, 4))).astype(np.float32)
+    flat = img.reshape(-1, 4)
+    flat[::7, 1] = 0.0  # left out: zero, negative, NaN, ±inf, and beyond float32 (inf)
+    flat[1::11, 1] = -3.0
+    flat[2::13, 1] = np.nan
+    flat[3::17, 1] = np.inf
+    flat[4::19, 1] = -np.inf
+    flat[5::23, 1] = 1e-45  # subnormal: positive, kept
+    for Y in (img[..., 1], img[10:, :, 1], np.ascontiguousarray(img[..., 1]), img[3:4, 5:9, 1]):
+        monkeypatch.setenv(_native.ENV, "1")
+        got = logavg(Y)
+        monkeypatch.setenv(_native.ENV, "0")
+        assert got == pytest.approx(logavg(Y), rel=1e-6)
+    assert _native.strided_floats(img[..., 1])[1:] == (1, 300 * 411, 4)
+    assert _native.strided_floats(img[:, 5:9, 1]) is None  # rows with gaps: not one stride
+    assert _native.strided_floats(img[::-1, :, 1]) is None
