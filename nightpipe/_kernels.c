@@ -487,6 +487,66 @@ static void log_sum(const float *restrict Y, Py_ssize_t n, Py_ssize_t stride, do
     *count = good;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the atoms at the last resolution (nightpipe/stages/detail.py, _atoms and
+ * _atom_pass without a coarser resolution), fused with the chain's products.
+ *
+ * Per pixel, from the moments m0..m3 (mom, (h, w, 4)): the two-point Gauss quadrature
+ * p1 δ(x1) + (1 − p1) δ(x2) of the measure (mean, variance and third central moment kept; the
+ * atoms clipped to [lo, 1]); the share of level c, f_c = p1 w_c(x1) + (1 − p1) w_c(x2), w_c read
+ * from lut (N, nl) by linear interpolation at x (N − 1); out[c] = P · f_c, c < nl ((nl, h, w, 4)).
+ */
+NP_CLONES
+static void atom_energies_rows(const float *restrict P, const float *restrict mom, Py_ssize_t n,
+                               float lo, const float *restrict lut, Py_ssize_t N, int nl,
+                               Py_ssize_t plane, float *restrict out) {
+    const float top = (float)(N - 1);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const float *m = mom + 4 * i;
+        const float d = m[0] > 1e-37f ? m[0] : 1e-37f;
+        const float mu = m[1] / d, e2 = m[2] / d, e3 = m[3] / d;
+        float s2 = mu * mu;
+        float k3 = e2 * 3.0f + s2 * -2.0f; /* κ3 = e3 − μ (3 e2 − 2 μ²) */
+        s2 = e2 - s2;                       /* variance */
+        k3 = k3 * mu;
+        k3 = e3 - k3;
+        s2 = s2 > 1e-7f ? s2 : 1e-7f;
+        float a = (k3 * 0.5f) / s2; /* atoms at μ + a ± √(a² + s²) */
+        a = a < 1.0f ? a : 1.0f;
+        a = a > -1.0f ? a : -1.0f;
+        const float r = sqrtf(a * a + s2);
+        float x1 = a - r, x2 = a + r;
+        const float p1 = (x2 * 0.5f) / r;
+        x1 = x1 + mu;
+        x2 = x2 + mu;
+        x1 = x1 > lo ? x1 : lo;
+        x1 = x1 < 1.0f ? x1 : 1.0f;
+        x2 = x2 > lo ? x2 : lo;
+        x2 = x2 < 1.0f ? x2 : 1.0f;
+        /* linear interpolation in the tables (clamped to their ends) */
+        float c1 = x1 * top, c2 = x2 * top;
+        c1 = c1 > 0.0f ? (c1 < top ? c1 : top) : 0.0f;
+        c2 = c2 > 0.0f ? (c2 < top ? c2 : top) : 0.0f;
+        Py_ssize_t k1 = (Py_ssize_t)c1, k2 = (Py_ssize_t)c2;
+        k1 = k1 < N - 1 ? k1 : N - 2 < 0 ? 0 : N - 2;
+        k2 = k2 < N - 1 ? k2 : N - 2 < 0 ? 0 : N - 2;
+        const float t1 = c1 - (float)k1, t2 = c2 - (float)k2;
+        const float *l1 = lut + (Py_ssize_t)nl * k1, *l2 = lut + (Py_ssize_t)nl * k2;
+        const Py_ssize_t nxt = N > 1 ? nl : 0;
+        const float *p = P + 4 * i;
+        for (int c = 0; c < nl; c++) {
+            const float f1 = l1[c] + (l1[c + nxt] - l1[c]) * t1;
+            const float f2 = l2[c] + (l2[c + nxt] - l2[c]) * t2;
+            const float f = (f1 - f2) * p1 + f2;
+            float *o = out + plane * c + 4 * i;
+            o[0] = p[0] * f;
+            o[1] = p[1] * f;
+            o[2] = p[2] * f;
+            o[3] = p[3] * f;
+        }
+    }
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -707,6 +767,45 @@ static PyObject *py_log_sum(PyObject *self, PyObject *args) {
     return Py_BuildValue("dn", sum, count);
 }
 
+static PyObject *py_atom_energies(PyObject *self, PyObject *args) {
+    PyObject *P_o, *mom_o, *lut_o, *out_o;
+    Py_ssize_t npx, N, i0, i1;
+    int nl;
+    float lo;
+    if (!PyArg_ParseTuple(args, "OOnfOniOnn:atom_energies", &P_o, &mom_o, &npx, &lo, &lut_o, &N,
+                          &nl, &out_o, &i0, &i1))
+        return NULL;
+    if (npx < 0 || N < 1 || nl < 1 || i0 < 0 || i1 > npx || i0 > i1) {
+        PyErr_SetString(PyExc_ValueError, "atom_energies: bad sizes or range");
+        return NULL;
+    }
+    Py_buffer P, mom, lut, out;
+    if (get_floats(P_o, &P, 0, 4 * npx, "atom_energies P") < 0)
+        return NULL;
+    if (get_floats(mom_o, &mom, 0, 4 * npx, "atom_energies mom") < 0)
+        goto fail_P;
+    if (get_floats(lut_o, &lut, 0, (Py_ssize_t)nl * N, "atom_energies lut") < 0)
+        goto fail_mom;
+    if (get_floats(out_o, &out, 1, (Py_ssize_t)nl * 4 * npx, "atom_energies out") < 0)
+        goto fail_lut;
+    Py_BEGIN_ALLOW_THREADS
+    atom_energies_rows((const float *)P.buf + 4 * i0, (const float *)mom.buf + 4 * i0, i1 - i0, lo,
+                       (const float *)lut.buf, N, nl, 4 * npx, (float *)out.buf + 4 * i0);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&lut);
+    PyBuffer_Release(&mom);
+    PyBuffer_Release(&P);
+    Py_RETURN_NONE;
+fail_lut:
+    PyBuffer_Release(&lut);
+fail_mom:
+    PyBuffer_Release(&mom);
+fail_P:
+    PyBuffer_Release(&P);
+    return NULL;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -748,6 +847,10 @@ static PyMethodDef methods[] = {
     {"log_sum", py_log_sum, METH_VARARGS,
      "log_sum(src, offset, n, stride) -> (Σ ln y, count) over the positive finite values "
      "y = src[offset + i·stride], i < n (ward.py, the log-average)."},
+    {"atom_energies", py_atom_energies, METH_VARARGS,
+     "atom_energies(P, mom, npx, lo, lut, N, nl, out, i0, i1): out[c] = P · f_c for pixels "
+     "[i0, i1) of npx, f_c the two-atom quadrature's share of level c (lut: (N, nl), linear "
+     "interpolation); out: (nl, npx, 4) (detail.py, _atom_pass at the last resolution)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

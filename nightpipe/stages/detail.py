@@ -1072,6 +1072,32 @@ def _atom_pass(plan, r, P, mom, ws, pool: _Pool):
     return fractions, here, P2, mom2
 
 
+def _atom_energies(plan, r, P, mom, pool: _Pool):
+    """With the compiled kernels, at the last resolution (no level beyond r): the energy P · f_j
+    of each atom level j at r, (n, h, w, 4) from ``pool``, f_j its share after the two-point
+    quadrature of the moments (what _atom_pass and the chain's products compute, in one pass).
+    None otherwise (the caller uses _atom_pass)."""
+    kern = _native.kernels()
+    v = [s * s for s in plan.sigma]
+    L = len(v)
+    here = [j for j in range(L) if plan.res[j] == r and j >= plan.first_atom]
+    b = max(j for j in range(L) if plan.res[j] == r)
+    if kern is None or not here or b + 1 < L or not (P.flags["C_CONTIGUOUS"]
+                                                      and mom.flags["C_CONTIGUOUS"]):
+        return None
+    vtop = v[plan.n_real - 1]
+    bottom = plan.first_atom if r == 1 else min(j for j in range(L) if plan.res[j] == r)
+    lo = v[bottom] / vtop
+    N = _LUT_SIZE
+    table = _level_weights(plan, np.linspace(0.0, vtop, N))
+    lut = np.ascontiguousarray(np.asarray([table[j] for j in here], np.float32).T)
+    h, w = P.shape[:2]
+    out = pool.take((len(here), h, w, 4))
+    _native.on_two_threads(lambda i0, i1: kern.atom_energies(
+        P, mom, h * w, lo, lut, N, len(here), out, i0 * w, i1 * w), h)
+    return out
+
+
 class _TileSum:
     """A sparse (h, w, 4) image: a sum of blocks (R = (rows, columns)), each the i-th of a stacked
     batch array, at a position (clipped to the image). What the low tiles push to an exact
@@ -1140,12 +1166,19 @@ def _coarse(plan, r, exact, P, mom, ws, pool: _Pool):
     here = [j for j in range(L) if plan.res[j] == r]
     h, w = P.shape[:2] if P is not None else next(iter(exact.values())).shape[:2]
     fractions, atom_here, P2, mom2 = (None, [], None, None)
+    energies = None
     if P is not None:
-        fractions, atom_here, P2, mom2 = _atom_pass(plan, r, P, mom, ws, pool)
-        pool.give(mom)  # the moments are not needed any more
-        if not atom_here:
-            pool.give(P)  # nor the energy: all of it went further
+        energies = _atom_energies(plan, r, P, mom, pool)
+        if energies is not None:  # the atom levels' energies themselves (compiled)
+            atom_here = [j for j in here if j >= plan.first_atom]
+            pool.give(mom, P)
             P = None
+        else:
+            fractions, atom_here, P2, mom2 = _atom_pass(plan, r, P, mom, ws, pool)
+            pool.give(mom)  # the moments are not needed any more
+            if not atom_here:
+                pool.give(P)  # nor the energy: all of it went further
+                P = None
 
     def buffer():
         return pool.take((h, w, 4))
@@ -1172,13 +1205,19 @@ def _coarse(plan, r, exact, P, mom, ws, pool: _Pool):
         first = acc is None
         if first:
             acc = buffer()
+        if energies is not None:
+            if first:
+                np.copyto(acc, energies[c])
+            else:
+                cv2.add(acc, energies[c], dst=acc)
+            continue
         for y0, y1, _, _ in _strips(h, w, 0):  # acc += P · f_j, by rows (small W4)
             W4 = _replicate([f[y0:y1] for f in fractions], c, ws.get(f"c{r}_w4", (y1 - y0, w, 4)))
             if first:
                 cv2.multiply(P[y0:y1], W4, dst=acc[y0:y1])
             else:
                 cv2.accumulateProduct(P[y0:y1], W4, acc[y0:y1])
-    pool.give(P, *(fractions or ()))
+    pool.give(P, energies, *(fractions or ()))
     k = _gaussian_kernel(math.sqrt((v[here[0]] - _path_variance_px2(r)) / 4.0**r))
     out = buffer()
     cv2.sepFilter2D(acc, -1, k, k, dst=out, borderType=cv2.BORDER_REFLECT)

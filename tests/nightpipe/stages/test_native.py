@@ -112,3 +112,30 @@ def test_log_average_matches_numpy(monkeypatch):
     assert _native.strided_floats(img[..., 1])[1:] == (1, 300 * 411, 4)
     assert _native.strided_floats(img[:, 5:9, 1]) is None  # rows with gaps: not one stride
     assert _native.strided_floats(img[::-1, :, 1]) is None
+
+
+@pytest.mark.parametrize("method", ["edge-stopping", "jensen2001"])
+def test_detail_stage_matches_the_opencv_formulation(monkeypatch, method):
+    # a night scene with edges, texture and stars, large enough for every part of the fast blur
+    # (full-resolution tiles, exact pushes, the atoms' quadrature at the last resolution)
+    rng = np.random.default_rng(9)
+    H, W = 300, 420
+    y, x = np.mgrid[0:H, 0:W]
+    Y = 1e-3 * (1.0 + 0.5 * np.sin(2 * np.pi * x / 9.0)) * np.where(x > W // 2, 10.0, 1.0)
+    Y = Y * np.where((y - 150) ** 2 + (x - 100) ** 2 < 40**2, 30.0, 1.0)
+    img = np.repeat(Y[..., None], 4, axis=2).astype(np.float32)
+    img *= rng.uniform(0.9, 1.1, img.shape).astype(np.float32)
+    img[rng.integers(0, H, 40), rng.integers(0, W, 40)] = 5.0  # stars
+    fov = 4.0  # σ0 ≈ 11.7 px: atom levels at two resolutions (the last one compiled)
+    sigma0 = D.SIGMA0_DEG * W / fov
+    plan = D._plan_levels(sigma0, (H, W), D.LEVEL_RATIO)
+    assert plan.first_atom < len(plan.sigma) and max(plan.res) >= 2
+    got = {}
+    for path in ("0", "1"):
+        monkeypatch.setenv(_native.ENV, path)
+        got[path] = D.detail(img, method=method, fov_deg=fov)
+    a, b = got["1"], got["0"]
+    assert np.isfinite(a).all()
+    # the two differ in float32 rounding and in cv2.remap's 1/32-sample interpolation weights
+    np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-4 * float(np.abs(b).max()))
+    assert abs(float(a.sum(dtype=np.float64)) / float(b.sum(dtype=np.float64)) - 1.0) < 1e-5
