@@ -619,7 +619,7 @@ def sky(lat, lon, elevation, time_iso, projection, size, components, clouds, sol
 
 
 #: glibc mallopt parameters (malloc.h).
-_M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
+_M_TRIM_THRESHOLD, _M_MMAP_MAX, _M_ARENA_MAX = -1, -4, -8
 
 
 def keep_freed_memory() -> bool:
@@ -633,7 +633,8 @@ def keep_freed_memory() -> bool:
     leaves the caller's process alone), and measured, the same settings made the sky's
     multi-threaded atmosphere precomputation 3× slower (74 s instead of 26 s). Only on glibc, and
     not when the user has set malloc tunables (``GLIBC_TUNABLES``, ``MALLOC_MMAP_MAX_``,
-    ``MALLOC_TRIM_THRESHOLD_``) or ``NIGHTPIPE_MALLOC=system``. Also turns off numpy's
+    ``MALLOC_TRIM_THRESHOLD_``) or ``NIGHTPIPE_MALLOC=system``; one malloc arena for all threads
+    unless ``MALLOC_ARENA_MAX`` is set. Also turns off numpy's
     transparent-huge-page advice for its large arrays (unless ``NUMPY_MADVISE_HUGEPAGE`` is set):
     measured here, first writes to 512 MB took 0.54 s with it and 0.23 s without (the kernel
     compacts memory to find huge pages).
@@ -659,6 +660,11 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    if "MALLOC_ARENA_MAX" not in os.environ:
+        # One heap for every thread: the stages' helper threads then reuse what the main thread
+        # freed (and the reverse) instead of faulting fresh pages into their own arenas (measured
+        # on a 4K grade: 10 % fewer page faults).
+        mallopt(_M_ARENA_MAX, 1)
     return bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)) and bool(mallopt(_M_MMAP_MAX, 0))
 
 

@@ -211,6 +211,28 @@ def test_keep_freed_memory_applies_and_respects_the_users_settings():
     assert _keep_freed_memory_in_child({"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})[0] == "False"
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc mallopt")
+def test_keep_freed_memory_gives_threads_the_main_heap():
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("not glibc")
+    # a thread's allocation after keep_freed_memory(): glibc's malloc_stats lists one arena only
+    code = ("import ctypes, threading, sys; from nightpipe.cli import keep_freed_memory\n"
+            "if sys.argv[1] == '1': keep_freed_memory()\n"
+            "libc = ctypes.CDLL(None); libc.malloc.restype = ctypes.c_void_p\n"
+            "t = threading.Thread(target=lambda: libc.malloc(1 << 20)); t.start(); t.join()\n"
+            "libc.malloc_stats()")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES"))}
+    env.pop("NIGHTPIPE_MALLOC", None)
+    arenas = {}
+    for on in ("0", "1"):
+        r = subprocess.run([sys.executable, "-c", code, on], env=env, capture_output=True, text=True,
+                           check=True)
+        arenas[on] = r.stderr.count("Arena ")
+    assert arenas == {"0": 2, "1": 1}
+
+
 def test_grade_changes_malloc_settings_only_as_the_program(tmp_path):
     src = tmp_path / "in.exr"
     write_chart(src)
