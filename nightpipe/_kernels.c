@@ -547,6 +547,24 @@ static void atom_energies_rows(const float *restrict P, const float *restrict mo
     }
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the edge clearance of the σ map (detail.py, _distance_to_edges on 2×2 blocks
+ * and the clamp after it): σ = min(σ, max(0, d[y/2][x/2] · scale + offset) · inv_clearance), NaN
+ * → 0, d the block distance map (h2, w2); rows [y0, y1) of σ (H, W).
+ */
+NP_CLONES
+static void clamp_row(float *restrict sig, const float *restrict d, Py_ssize_t W, float scale,
+                      float offset, float inv_clearance) {
+    for (Py_ssize_t x = 0; x < W; x++) {
+        float c = d[x / 2] * scale + offset;
+        c = c > 0.0f ? c : 0.0f;
+        c = c * inv_clearance;
+        float v = sig[x];
+        v = v < c ? v : c; /* NaN σ: c */
+        sig[x] = sig[x] == sig[x] ? v : 0.0f;
+    }
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -806,6 +824,35 @@ fail_P:
     return NULL;
 }
 
+static PyObject *py_clamp_sigma(PyObject *self, PyObject *args) {
+    PyObject *sig_o, *d_o;
+    Py_ssize_t H, W, y0, y1;
+    float scale, offset, inv_clearance;
+    if (!PyArg_ParseTuple(args, "OOnnfffnn:clamp_sigma", &sig_o, &d_o, &H, &W, &scale, &offset,
+                          &inv_clearance, &y0, &y1))
+        return NULL;
+    if (H < 1 || W < 1 || y0 < 0 || y1 > H || y0 > y1) {
+        PyErr_SetString(PyExc_ValueError, "clamp_sigma: bad size or rows");
+        return NULL;
+    }
+    const Py_ssize_t h2 = (H + 1) / 2, w2 = (W + 1) / 2;
+    Py_buffer sig, d;
+    if (get_floats(sig_o, &sig, 1, H * W, "clamp_sigma sigma") < 0)
+        return NULL;
+    if (get_floats(d_o, &d, 0, h2 * w2, "clamp_sigma d") < 0) {
+        PyBuffer_Release(&sig);
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t y = y0; y < y1; y++)
+        clamp_row((float *)sig.buf + W * y, (const float *)d.buf + w2 * (y / 2), W, scale, offset,
+                  inv_clearance);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&d);
+    PyBuffer_Release(&sig);
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -851,6 +898,10 @@ static PyMethodDef methods[] = {
      "atom_energies(P, mom, npx, lo, lut, N, nl, out, i0, i1): out[c] = P · f_c for pixels "
      "[i0, i1) of npx, f_c the two-atom quadrature's share of level c (lut: (N, nl), linear "
      "interpolation); out: (nl, npx, 4) (detail.py, _atom_pass at the last resolution)."},
+    {"clamp_sigma", py_clamp_sigma, METH_VARARGS,
+     "clamp_sigma(sigma, d, H, W, scale, offset, inv_clearance, y0, y1): rows [y0, y1) of sigma "
+     "(H, W) ← min(sigma, max(0, d[y/2][x/2]·scale + offset)·inv_clearance), NaN → 0; d: "
+     "(⌈H/2⌉, ⌈W/2⌉) (detail.py, the edge clearance)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

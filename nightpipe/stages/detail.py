@@ -400,17 +400,30 @@ def _distance_to_edges(not_edge: np.ndarray, ws: _Workspace) -> np.ndarray:
     if H * W < _HALF_RES_DISTANCE_PX:
         return cv2.distanceTransform(not_edge, cv2.DIST_L2, 3, dst=ws.get(("E2", 0), (H, W)))
     h2, w2 = (H + 1) // 2, (W + 1) // 2
+    d = _block_distance(not_edge)
+    cv2.addWeighted(d, _BLOCK_DISTANCE_SCALE, d, 0.0, _BLOCK_DISTANCE_OFFSET, dst=d)
+    cv2.threshold(d, 0.0, 0.0, cv2.THRESH_TOZERO, dst=d)
+    full = ws.get(("E2", 0), (2 * h2, 2 * w2))
+    cv2.resize(d, (2 * w2, 2 * h2), dst=full, interpolation=cv2.INTER_NEAREST)
+    return full[:H, :W]
+
+
+#: A pixel's distance to the nearest edge pixel is at least 2d − √2, d the distance of its 2×2
+#: block to the nearest edge block; 0.96 covers the 3×3 chamfer's overestimate.
+_BLOCK_DISTANCE_SCALE, _BLOCK_DISTANCE_OFFSET = 2.0 * 0.96, -math.sqrt(2.0)
+
+
+def _block_distance(not_edge: np.ndarray) -> np.ndarray:
+    """Distance (blocks) of each 2×2 block to the nearest block holding an edge pixel (0 in
+    ``not_edge``), float32 (⌈H/2⌉, ⌈W/2⌉), by OpenCV's 3×3 chamfer transform."""
+    H, W = not_edge.shape
+    h2, w2 = (H + 1) // 2, (W + 1) // 2
     padded = not_edge
     if (H, W) != (2 * h2, 2 * w2):
         padded = cv2.copyMakeBorder(not_edge, 0, 2 * h2 - H, 0, 2 * w2 - W, cv2.BORDER_REPLICATE)
     blocks = cv2.resize(padded, (w2, h2), interpolation=cv2.INTER_AREA)  # 255 only if no edge
     cv2.threshold(blocks, 254, 255, cv2.THRESH_BINARY, dst=blocks)
-    d = cv2.distanceTransform(blocks, cv2.DIST_L2, 3)
-    cv2.addWeighted(d, 2.0 * 0.96, d, 0.0, -math.sqrt(2.0), dst=d)
-    cv2.threshold(d, 0.0, 0.0, cv2.THRESH_TOZERO, dst=d)
-    full = ws.get(("E2", 0), (2 * h2, 2 * w2))
-    cv2.resize(d, (2 * w2, 2 * h2), dst=full, interpolation=cv2.INTER_NEAREST)
-    return full[:H, :W]
+    return cv2.distanceTransform(blocks, cv2.DIST_L2, 3)
 
 
 def _on_two_threads(strip, strips: list, ws: _Workspace) -> list:
@@ -474,6 +487,14 @@ def _sigma_map(src, fov_deg, sigma0_deg, g_strong, strength, clearance, ws=None)
         ln_min = min(_on_two_threads(strip, list(_strips(H, W, _SIGMA_HALO)), ws))
     if ln_min >= LOG10_Y_PHOTOPIC * _LN10:  # all photopic: s = 1, σ = 0
         sigma.fill(0.0)
+        return sigma
+    if (not_edge is not None and kern is not None and H * W >= _HALF_RES_DISTANCE_PX
+            and cv2.countNonZero(not_edge) < not_edge.size):
+        # the same bound and clamp, without the full-resolution distance map (compiled)
+        d = _block_distance(not_edge)
+        _native.on_two_threads(lambda y0, y1: kern.clamp_sigma(
+            sigma, d, H, W, _BLOCK_DISTANCE_SCALE, _BLOCK_DISTANCE_OFFSET, 1.0 / clearance,
+            y0, y1), H)
         return sigma
     if not_edge is not None and cv2.countNonZero(not_edge) < not_edge.size:
         dist_px = _distance_to_edges(not_edge, ws)

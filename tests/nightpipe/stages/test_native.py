@@ -73,8 +73,11 @@ def test_dense_push_matches_the_opencv_formulation(monkeypatch, shape, margin):
         np.testing.assert_allclose(a, b, rtol=2e-6, atol=1e-6 * float(np.abs(b).max()))
 
 
+@pytest.mark.parametrize("blocks", [False, True])
 @pytest.mark.parametrize("shape", [(61, 97), (1, 7), (9, 1), (2, 3)])
-def test_sigma_map_matches_the_opencv_formulation(monkeypatch, shape):
+def test_sigma_map_matches_the_opencv_formulation(monkeypatch, shape, blocks):
+    if blocks:  # the edge distance on 2×2 blocks, as for large images (compiled clamp)
+        monkeypatch.setattr(D, "_HALF_RES_DISTANCE_PX", 1)
     rng = np.random.default_rng(4)
     H, W = shape
     img = (10.0 ** rng.uniform(-4, 1, (H, W, 4))).astype(np.float32)
