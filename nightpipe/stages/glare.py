@@ -1106,6 +1106,10 @@ def _glare_multiscale(src, key, border, strength):
     h, w = src.shape[:2]
     fmax = levels[-1][0]
     hp, wp = -(-h // fmax) * fmax, -(-w // fmax) * fmax
+    # The full-size result first, while the memory the previous stage freed is still in one piece
+    # (allocated after the smaller buffers it had to be fresh memory: measured on a 4K grade, RSS
+    # grew 106 MB in this stage instead of 27).
+    result = np.empty((hp, wp, 4), np.float32)
     base = src
     if (hp, wp) != (h, w):
         base = cv2.copyMakeBorder(src, 0, hp - h, 0, wp - w, border, value=0.0)
@@ -1133,8 +1137,8 @@ def _glare_multiscale(src, key, border, strength):
         if acc is not None:
             conv += acc
         tgt = means[li - 1].shape[:2] if li > 0 else (hp, wp)
-        acc = cv2.resize(conv, (tgt[1], tgt[0]), dst=np.empty(tgt + (4,), np.float32),
-                         interpolation=cv2.INTER_LINEAR)
+        acc = cv2.resize(conv, (tgt[1], tgt[0]), dst=np.empty(tgt + (4,), np.float32) if li > 0
+                         else result, interpolation=cv2.INTER_LINEAR)
     if strength != 1.0:
         acc *= np.float32(strength)
     k0 = strength * core.astype(np.float64)
