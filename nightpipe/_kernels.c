@@ -565,6 +565,20 @@ static void clamp_row(float *restrict sig, const float *restrict d, Py_ssize_t W
     }
 }
 
+/* How many of n values at a stride exceed thr (NaN does not): ward.py, clipped_pixel_count. */
+NP_CLONES
+static Py_ssize_t count_above(const float *restrict v, Py_ssize_t n, Py_ssize_t stride, float thr) {
+    Py_ssize_t total = 0;
+    for (Py_ssize_t c0 = 0; c0 < n; c0 += 4096) {
+        const Py_ssize_t c1 = c0 + 4096 < n ? c0 + 4096 : n;
+        int part = 0;
+        for (Py_ssize_t i = c0; i < c1; i++)
+            part += v[i * stride] > thr;
+        total += part;
+    }
+    return total;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -853,6 +867,27 @@ static PyObject *py_clamp_sigma(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_count_above(PyObject *self, PyObject *args) {
+    PyObject *src_o;
+    Py_ssize_t offset, n, stride;
+    float thr;
+    if (!PyArg_ParseTuple(args, "Onnnf:count_above", &src_o, &offset, &n, &stride, &thr))
+        return NULL;
+    if (offset < 0 || n < 0 || stride < 1) {
+        PyErr_SetString(PyExc_ValueError, "count_above: bad offset, count or stride");
+        return NULL;
+    }
+    Py_buffer src;
+    if (get_floats(src_o, &src, 0, n ? offset + (n - 1) * stride + 1 : 0, "count_above src") < 0)
+        return NULL;
+    Py_ssize_t count;
+    Py_BEGIN_ALLOW_THREADS
+    count = count_above((const float *)src.buf + offset, n, stride, thr);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&src);
+    return PyLong_FromSsize_t(count);
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -902,6 +937,9 @@ static PyMethodDef methods[] = {
      "clamp_sigma(sigma, d, H, W, scale, offset, inv_clearance, y0, y1): rows [y0, y1) of sigma "
      "(H, W) ← min(sigma, max(0, d[y/2][x/2]·scale + offset)·inv_clearance), NaN → 0; d: "
      "(⌈H/2⌉, ⌈W/2⌉) (detail.py, the edge clearance)."},
+    {"count_above", py_count_above, METH_VARARGS,
+     "count_above(src, offset, n, stride, thr): how many of src[offset + i·stride], i < n, exceed "
+     "thr (ward.py, clipped_pixel_count)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

@@ -7,6 +7,7 @@ traceback only with ``--debug``.
 from __future__ import annotations
 
 import json
+import gc
 import os
 import sys
 import time
@@ -128,6 +129,7 @@ def grade(ctx, input, output, graph_file, sets, fov, layer, colorspace, nits, ou
     """Grade IN for a viewer who is not dark-adapted and write OUT."""
     if _OWN_PROCESS:  # the nightpipe program, not main([...]) called inside someone's process
         keep_freed_memory()
+        _imports_done()
     from .graph import chain_graph, default_graph, load_graph
 
     from .graph import GraphError
@@ -678,6 +680,22 @@ def _single_thread_blas() -> None:
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
+def _imports_done() -> None:
+    """The grade program's modules imported with the garbage collector off (main() turns it off:
+    importing numpy, OpenCV, OpenImageIO and the stages ran about 50 collections, 7 ms of a 4K
+    grade), then those objects frozen out of later collections (the first collection would
+    otherwise scan them all) and the collector back on. They are unfrozen at exit: nanobind,
+    OpenImageIO's binding, reports the objects it still sees then as leaked."""
+    import atexit
+
+    from . import io, pipeline  # noqa: F401  (numpy, OpenCV, OpenImageIO)
+    from .stages import blueshift, detail, glare, ward  # noqa: F401
+
+    gc.freeze()
+    atexit.register(gc.unfreeze)
+    gc.enable()
+
+
 #: True when main() runs as the program (no argv given): process-wide settings are ours to make.
 _OWN_PROCESS = False
 
@@ -689,6 +707,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if _OWN_PROCESS and next((a for a in argv if not a.startswith("-")), None) == "grade":
         _single_thread_blas()
+        gc.disable()  # for the imports (70 collections, 9 ms); back on once they are done
     debug = "--debug" in argv
     try:
         cli.main(args=argv, prog_name="nightpipe", standalone_mode=False)

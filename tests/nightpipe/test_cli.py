@@ -238,15 +238,21 @@ def test_grade_changes_malloc_settings_only_as_the_program(tmp_path):
     write_chart(src)
     env = {k: v for k, v in os.environ.items()
            if k not in ("GLIBC_TUNABLES", "NIGHTPIPE_MALLOC", "NUMPY_MADVISE_HUGEPAGE")}
-    probe = ("import sys; import numpy._core.multiarray as m; from nightpipe import cli\n"
+    probe = ("import gc, sys; import numpy._core.multiarray as m; from nightpipe import cli\n"
              "{call}\n"
-             "print('huge-page advice was', 'on' if m._set_madvise_hugepage(False) else 'off')\n")
+             "print('huge-page advice was', 'on' if m._set_madvise_hugepage(False) else 'off')\n"
+             "print('gc', gc.isenabled(), gc.get_freeze_count() > 0)\n")
     as_library = f"cli.main(['grade', {str(src)!r}, '-o', {str(tmp_path / 'a.exr')!r}, '--quiet'])"
     as_program = (f"sys.argv = ['nightpipe', 'grade', {str(src)!r}, '-o', {str(tmp_path / 'b.exr')!r}, "
                   f"'--quiet']; cli.main()")
-    outs = [subprocess.run([sys.executable, "-c", probe.format(call=c)], env=env, capture_output=True,
-                           text=True, check=True).stdout.strip() for c in (as_library, as_program)]
-    assert outs == ["huge-page advice was on", "huge-page advice was off"]
+    runs = [subprocess.run([sys.executable, "-c", probe.format(call=c)], env=env, capture_output=True,
+                           text=True, check=True) for c in (as_library, as_program)]
+    outs = [r.stdout.strip().splitlines() for r in runs]
+    # the program imports with the collector off, then freezes what it imported (and unfreezes it
+    # at exit, or OpenImageIO's binding reports leaks); called as a library, nothing changes
+    assert outs == [["huge-page advice was on", "gc True False"],
+                    ["huge-page advice was off", "gc True True"]]
+    assert not any("leak" in r.stderr for r in runs)
     assert (tmp_path / "a.exr").exists() and (tmp_path / "b.exr").exists()
 
 

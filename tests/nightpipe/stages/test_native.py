@@ -142,3 +142,18 @@ def test_detail_stage_matches_the_opencv_formulation(monkeypatch, method):
     # the two differ in float32 rounding and in cv2.remap's 1/32-sample interpolation weights
     np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-4 * float(np.abs(b).max()))
     assert abs(float(a.sum(dtype=np.float64)) / float(b.sum(dtype=np.float64)) - 1.0) < 1e-5
+
+
+def test_clipped_pixel_count_matches_numpy(monkeypatch):
+    from nightpipe.stages.ward import clipped_pixel_count
+
+    rng = np.random.default_rng(7)
+    img = rng.uniform(0.0, 2.0, (301, 257, 4)).astype(np.float32)
+    img.reshape(-1, 4)[::9, 1] = np.nan  # not counted
+    img.reshape(-1, 4)[1::10, 1] = np.inf  # counted
+    img.reshape(-1, 4)[2::11, 1] = 1.0  # not above 1
+    for a in (img, img[5:], img[:, 3:40]):
+        monkeypatch.setenv(_native.ENV, "1")
+        got = clipped_pixel_count(a)
+        monkeypatch.setenv(_native.ENV, "0")
+        assert got == clipped_pixel_count(a) == int(np.count_nonzero(a[..., 1] > 1.0))
