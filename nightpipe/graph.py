@@ -208,6 +208,7 @@ def _ops() -> dict[str, OpSpec]:
             },
             "Loss of detail that keeps edges (Jensen et al. 2001 §3.2).",
             context=("fov_deg",),
+            in_place=True,
         ),
         OpSpec(
             "glare",

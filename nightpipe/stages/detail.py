@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from . import _native
-from ._common import as_xyzv, pixels_per_degree
+from ._common import as_xyzv, check_out, pixels_per_degree
 from .blueshift import LOG10_Y_PHOTOPIC, LOG10_Y_SCOTOPIC
 
 __all__ = [
@@ -254,19 +254,6 @@ def _check_params(fov_deg, sigma0_deg, g_strong_decades_per_deg, strength, clear
         if clearance <= 0.0:
             raise ValueError(f"detail: edge_clearance_sigmas must be > 0, got {clearance!r}")
     return fov, sigma0, g_strong, s, clearance
-
-
-def _zeros(shape) -> np.ndarray:
-    """float32 zeros for an accumulator, written at once.
-
-    # NOTE: not np.zeros: for fresh memory calloc skips the writes, the first read of each page
-    # (the accumulator's first add) maps the shared zero page and the first write then replaces it,
-    # which flushes the TLB of every CPU running the process. On the VM measured here those
-    # flushes were about a quarter of a 4K grade's CPU samples.
-    """
-    a = np.empty(shape, np.float32)
-    a.fill(0.0)
-    return a
 
 
 class _Workspace:
@@ -534,6 +521,7 @@ def detail_sigma_edgestopping(
     g_strong_decades_per_deg: float = G_STRONG_DECADES_PER_DEG,
     edge_clearance_sigmas: float = EDGE_CLEARANCE_SIGMAS,
     strength: float = 1.0,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per-pixel blur σ (pixels) of the edge-stopping method: min(σ_Jensen2001, d / k).
 
@@ -1138,6 +1126,9 @@ class _TileSum:
 
     def dense(self, pool) -> np.ndarray:
         out = pool.take(self.shape)
+        # NOTE: filled, not np.zeros: for fresh memory calloc skips the writes, the first add then
+        # reads the shared zero page and its first write replaces it, which flushes the TLB of
+        # every CPU running the process (on the VM measured here, a quarter of a 4K grade's CPU).
         out.fill(0.0)
         return self.add_into(out)
 
@@ -1297,9 +1288,10 @@ def _dense_push(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace, P, 
     _on_two_threads(strip, list(_strips(Hc, Wc, 4)), ws)
 
 
-def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -> np.ndarray:
-    """The fast blur of src (H, W, 4) by the σ map S (finite, ≥ 0) with ``plan``; see
-    blur_variable_gaussian for the method."""
+def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
+                  out: np.ndarray | None = None) -> np.ndarray:
+    """The fast blur of src (H, W, 4) by the σ map S (finite, ≥ 0) with ``plan``, into ``out`` (a
+    new array if None; it may be src); see blur_variable_gaussian for the method."""
     H, W = S.shape
     lv, v = plan.sigma, [s * s for s in plan.sigma]
     L, F, X, M = len(lv), plan.n_fine, plan.first_atom, plan.margin
@@ -1380,9 +1372,9 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     # Then the low pixels' pushes run in a second thread while the full-resolution levels' batches
     # run here; when the pushes are done the second thread takes batches too (cv2 and the kernels
     # release the GIL; each thread has its own scratch). The pushes share no output with the
-    # full-resolution side, and the batches' results are added to ``out`` here, in batch order,
-    # whichever thread computed them: the result is that of a single thread, bit for bit.
-    out = _zeros((H, W, 4))
+    # full-resolution side; the batches' results are kept and added to the result at the end, in
+    # batch order, whichever thread computed them (the result does not depend on the timing).
+    # Nothing is written before src has been read in full, so ``out`` may be src itself.
     kernels = {1: _gaussian_kernel(lv[1])}
     kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
     luts = _luts_replicated(table[:F])
@@ -1397,54 +1389,41 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace) -
     def fine(k, ws):
         R, batch = batches[k]
         Eb, Sb = _atlas_fill(src, S, M, R, batch, plan.halo, ws)
-        return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels)  # in ws: copy to keep
+        return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels).copy()  # (its buffers: ws's)
 
-    ready = {}  # results by batch, computed and not yet added
+    results = {}  # the batches' results by batch
 
     def helper(ws):
         res = pushes(ws) if coarse else ({}, None, None)
         while (k := take()) is not None:
-            ready[k] = fine(k, ws).copy()
+            results[k] = fine(k, ws)
         return res
-
-    added = 0
-
-    def add(k, acc):
-        R, batch = batches[k]
-        for i, (y0, x0) in _atlas_origins(batch, plan.halo):
-            _add_block(out, acc, i, R, y0 - M, x0 - M)
-
-    def add_ready():
-        nonlocal added
-        while added in ready:
-            add(added, ready.pop(added))
-            added += 1
 
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         other = pool.submit(helper, _Workspace())
         while (k := take()) is not None:
-            acc = fine(k, ws)
-            add_ready()
-            if k == added:
-                add(k, acc)
-                added += 1
-            else:
-                ready[k] = acc.copy()
+            results[k] = fine(k, ws)
         exact, P, mom = other.result()
-    add_ready()
-    if added != len(batches):  # every batch is computed and added once
-        raise AssertionError(f"detail: {added} of {len(batches)} full-resolution batches added")
-    if not coarse:
-        return out
-
-    C1 = _coarse(plan, 1, exact, P, mom, ws, _Pool())
-    for y0, y1, _, _ in _strips(H, W, 0):  # out += the coarse result, brought up and cropped
-        cs, ce = max(0, (y0 + M) // 2 - 2), min(h2, (y1 + M + 1) // 2 + 2)
-        up = ws.get("strip_e", (2 * (ce - cs), 2 * w2, 4))
-        cv2.pyrUp(C1[cs:ce], dst=up, dstsize=(2 * w2, 2 * (ce - cs)))
-        rows = out[y0:y1]
-        r = y0 + M - 2 * cs
-        cv2.add(rows, up[r:r + y1 - y0, M:M + W], dst=rows)
+    if len(results) != len(batches):  # every batch computed once
+        raise AssertionError(f"detail: {len(results)} of {len(batches)} full-resolution batches")
+    if out is None:
+        out = np.empty((H, W, 4), np.float32)
+    if coarse:
+        C1 = _coarse(plan, 1, exact, P, mom, ws, _Pool())
+        for y0, y1, _, _ in _strips(H, W, 0):  # out = the coarse result, brought up and cropped
+            cs, ce = max(0, (y0 + M) // 2 - 2), min(h2, (y1 + M + 1) // 2 + 2)
+            up = ws.get("strip_e", (2 * (ce - cs), 2 * w2, 4))
+            cv2.pyrUp(C1[cs:ce], dst=up, dstsize=(2 * w2, 2 * (ce - cs)))
+            r = y0 + M - 2 * cs
+            np.copyto(out[y0:y1], up[r:r + y1 - y0, M:M + W])
+        del C1
+    else:
+        out.fill(0.0)
+    for k in range(len(batches)):  # += the full-resolution levels, batch by batch
+        acc = results.pop(k)
+        R, batch = batches[k]
+        for i, (y0, x0) in _atlas_origins(batch, plan.halo):
+            _add_block(out, acc, i, R, y0 - M, x0 - M)
     return out
 
 
@@ -1514,24 +1493,30 @@ def blur_variable_gaussian(xyzv, sigma_px, *, level_ratio: float = LEVEL_RATIO) 
     return _blur(src, S, ratio)
 
 
-def _blur(src: np.ndarray, S: np.ndarray, level_ratio: float = LEVEL_RATIO, ws=None):
-    """Fast blur of ``src`` by σ map S (not modified).
+def _blur(src: np.ndarray, S: np.ndarray, level_ratio: float = LEVEL_RATIO, ws=None, out=None):
+    """Fast blur of ``src`` by σ map S (not modified), into ``out`` (a new array if None; it may
+    be src, which is then read in full before anything is written).
 
     Non-finite pixels (NaN or ±inf in any channel) are passed through unchanged and not spread:
     a single NaN would otherwise turn every level it reaches into NaN.
     """
     sigma_max = cv2.minMaxLoc(S)[1] if S.size else 0.0
     if sigma_max <= 0.0:
-        return src.copy()
+        if out is None:
+            return src.copy()
+        if out is not src:
+            np.copyto(out, src)
+        return out
     ws = ws if ws is not None else _Workspace()
     bad = None
     if not all(math.isfinite(val) for val in cv2.sumElems(src)):  # float64 sums: finite iff all are
         bad = ~np.isfinite(src).all(axis=2)
-        original, src = src, np.where(bad[..., None], np.float32(0.0), src)
+        kept = src[bad]  # a copy: ``out`` may be src
+        src = np.where(bad[..., None], np.float32(0.0), src)
         S = np.where(bad, np.float32(0.0), S)
-    out = _fast_scatter(src, S, _plan_levels(float(sigma_max), S.shape, level_ratio), ws)
+    out = _fast_scatter(src, S, _plan_levels(float(sigma_max), S.shape, level_ratio), ws, out)
     if bad is not None:
-        out[bad] = original[bad]
+        out[bad] = kept
     return out
 
 
@@ -1547,6 +1532,7 @@ def detail_Jensen2001(
     sigma0_deg: float = SIGMA0_DEG,
     g_strong_decades_per_deg: float = G_STRONG_DECADES_PER_DEG,
     strength: float = 1.0,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Loss of detail by the paper's gradient-driven spatially varying blur (Jensen et al. §3.2).
 
@@ -1565,11 +1551,15 @@ def detail_Jensen2001(
         default :data:`G_STRONG_DECADES_PER_DEG`.
     strength : float
         0..1, multiplies σ; 0 is the identity.
+    out : ndarray, optional
+        float32 C-contiguous array of the input's shape to write the result into; it may be the
+        input itself (read in full before anything is written). Default: a new array.
 
     Returns
     -------
     ndarray, float32 (H, W, 4)
-        X, Y, Z, V spread by the same per-pixel kernel; the image sum is preserved.
+        X, Y, Z, V spread by the same per-pixel kernel; the image sum is preserved. ``out`` if
+        given.
 
     Notes
     -----
@@ -1587,8 +1577,10 @@ def detail_Jensen2001(
     """
     params = _check_params(fov_deg, sigma0_deg, g_strong_decades_per_deg, strength)
     src = np.ascontiguousarray(as_xyzv(xyzv))
+    if out is not None:
+        check_out(out, src.shape)
     # The σ map's scratch is freed before the blur, which reuses its memory.
-    return _blur(src, _sigma_map(src, *params), LEVEL_RATIO)
+    return _blur(src, _sigma_map(src, *params), LEVEL_RATIO, out=out)
 
 
 def detail_edgestopping(
@@ -1599,6 +1591,7 @@ def detail_edgestopping(
     g_strong_decades_per_deg: float = G_STRONG_DECADES_PER_DEG,
     edge_clearance_sigmas: float = EDGE_CLEARANCE_SIGMAS,
     strength: float = 1.0,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Loss of detail that keeps strong edges sharp: the §3.2 blur with σ ≤ (distance to edge) / k.
 
@@ -1624,8 +1617,10 @@ def detail_edgestopping(
         fov_deg, sigma0_deg, g_strong_decades_per_deg, strength, edge_clearance_sigmas
     )
     src = np.ascontiguousarray(as_xyzv(xyzv))
+    if out is not None:
+        check_out(out, src.shape)
     # The σ map's scratch is freed before the blur, which reuses its memory.
-    return _blur(src, _sigma_map(src, *params), LEVEL_RATIO)
+    return _blur(src, _sigma_map(src, *params), LEVEL_RATIO, out=out)
 
 
 #: Registered methods of :func:`detail`.
@@ -1647,7 +1642,7 @@ def detail(xyzv, *, method: str = "edge-stopping", fov_deg: float, **params) -> 
     fov_deg : float
         Horizontal field of view, degrees.
     **params
-        Passed on: ``sigma0_deg``, ``g_strong_decades_per_deg``, ``strength``, and for
+        Passed on: ``sigma0_deg``, ``g_strong_decades_per_deg``, ``strength``, ``out``, and for
         ``"edge-stopping"`` ``edge_clearance_sigmas``.
 
     Raises

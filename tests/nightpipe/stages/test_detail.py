@@ -462,3 +462,28 @@ def test_result_does_not_depend_on_how_tiles_are_grouped(monkeypatch):
     single = D.blur_variable_gaussian(img, sigma)
     assert max(seen) == 1
     np.testing.assert_allclose(runs, single, rtol=1e-5, atol=1e-7 * float(np.abs(single).max()))
+
+
+@pytest.mark.parametrize("method", ["edge-stopping", "jensen2001"])
+def test_out_may_be_the_input(method):
+    rng = np.random.default_rng(12)
+    img = (1e-3 * rng.uniform(0.5, 1.5, (150, 230, 4))).astype(np.float32)
+    img[:, 115:] *= 10.0  # an edge
+    img[40, 50] = 2.0  # a star
+    img[7, 9, 2] = np.nan  # passed through
+    img[8, 9] = np.inf
+    keep = img.copy()
+    want = D.detail(img, method=method, fov_deg=6.0)
+    assert np.array_equal(img, keep, equal_nan=True)  # without out, the input is untouched
+    inplace = img.copy()
+    assert D.detail(inplace, method=method, fov_deg=6.0, out=inplace) is inplace
+    np.testing.assert_array_equal(inplace, want)
+    other = np.full_like(img, 7.0)
+    assert D.detail(img, method=method, fov_deg=6.0, out=other) is other
+    np.testing.assert_array_equal(other, want)
+    flat = np.full((3, 5, 4), 1e3, np.float32)  # photopic: σ = 0, the identity into out
+    dst = np.zeros_like(flat)
+    assert D.detail(flat, method=method, fov_deg=6.0, out=dst) is dst
+    np.testing.assert_array_equal(dst, flat)
+    with pytest.raises(ValueError, match="out must be"):
+        D.detail(img, method=method, fov_deg=6.0, out=np.empty((150, 230, 4), np.float64))
