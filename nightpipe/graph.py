@@ -224,6 +224,7 @@ def _ops() -> dict[str, OpSpec]:
             },
             "Stellations and glare (Spencer et al. 1995 PSF; Jensen et al. 2001 §3.3).",
             context=("fov_deg", "L_wa_cd_m2"),
+            in_place=True,
         ),
         OpSpec(
             "ward",

@@ -62,7 +62,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._common import as_xyzv, pixels_per_degree
+from ._common import as_xyzv, check_out, pixels_per_degree
 from .blueshift import mesopic_weight_Jensen2001
 
 __all__ = [
@@ -1067,51 +1067,88 @@ def _bright_pixels(img: np.ndarray, block_mean_y: np.ndarray, f: int) -> np.ndar
     return np.sort(idx)
 
 
-def _add_filtered(acc: np.ndarray, img: np.ndarray, kern: np.ndarray, border: int,
-                  strip: int = 256) -> None:
-    """acc += img correlated with kern (cv2.filter2D), in strips of rows (no full-size temporary).
+def _compose(dst: np.ndarray, img: np.ndarray, low: np.ndarray, strength, kern: np.ndarray,
+             border: int, strip: int = 256) -> None:
+    """dst = strength · (``low`` brought up to img's size by bilinear resizing) + img correlated
+    with kern (cv2.filter2D), in strips of rows (no full-size temporary); ``dst`` may be ``img``.
 
-    Each strip is filtered with r rows of the image around it (r the kernel's radius), and only
-    its own rows are kept: those see the image itself, or the border rule at the image's edges.
-    Alternate strips run on a second thread (cv2.filter2D uses one core; each strip writes its own
-    rows, so the result does not depend on the scheduling): 0.05 → 0.03 s on a 4K frame.
+    Each strip is filtered with r rows of the image around it (r the kernel's radius) and only its
+    own rows are kept, and brought up from the rows of ``low`` around it plus one (cv2.resize
+    then computes exactly the rows it computes for the whole image). The two halves of the frame
+    run on two threads. When dst is img, each strip is written only once the next strip has been
+    filtered (the rows it reads are still the input's), and each half writes the strip at the
+    middle only once the other half has filtered its own strip there.
     """
-    h = img.shape[0]
+    h, w = img.shape[:2]
+    hl = low.shape[0]
     r = kern.shape[0] // 2
+    in_place = np.shares_memory(dst, img)
     starts = list(range(0, h, strip))
+    mid = starts[len(starts) // 2] if len(starts) > 1 else h
+    import threading
 
-    def run(ys):
-        tmp = np.empty((min(h, strip + 2 * r),) + img.shape[1:], np.float32)
-        for y0 in ys:
-            y1 = min(h, y0 + strip)
-            a, b = max(0, y0 - r), min(h, y1 + r)
-            t = tmp[: b - a]
-            cv2.filter2D(img[a:b], -1, kern, dst=t, borderType=border)
-            rows = acc[y0:y1]
-            cv2.add(rows, t[y0 - a: y1 - a], dst=rows)
+    filtered = {"top": threading.Event(), "bottom": threading.Event()}  # strips at the middle
 
-    if len(starts) < 2:
-        run(starts)
+    def strip_of(y0):
+        y1 = min(h, y0 + strip)
+        a, b = max(0, y0 - r), min(h, y1 + r)
+        t = cv2.filter2D(img[a:b], -1, kern, borderType=border)[y0 - a: y1 - a]
+        c0, c1 = max(0, (y0 * hl) // h - 1), min(hl, -(-(y1 * hl) // h) + 1)
+        up = cv2.resize(low[c0:c1], (w, (c1 - c0) * h // hl), interpolation=cv2.INTER_LINEAR)
+        u = up[y0 - c0 * h // hl: y1 - c0 * h // hl]
+        if strength != 1.0:
+            u *= strength
+        cv2.add(u, t, dst=u)
+        return y0, y1, u
+
+    def run(ys, me, other):
+        pending = None
+        try:
+            for k, y0 in enumerate(ys):
+                part = strip_of(y0)
+                if (me == "top" and k == len(ys) - 1) or (me == "bottom" and k == 0):
+                    filtered[me].set()
+                if pending is not None:
+                    _write(pending, me, other)
+                pending = part
+                if not in_place:
+                    _write(pending, me, other)
+                    pending = None
+        finally:
+            filtered[me].set()  # never leave the other half waiting (an error included)
+        if pending is not None:
+            _write(pending, me, other)
+
+    def _write(part, me, other):
+        y0, y1, u = part
+        if in_place and other is not None and (y1 == mid if me == "top" else y0 == mid):
+            filtered[other].wait()  # the other half has read these rows
+        np.copyto(dst[y0:y1], u)
+
+    top, bottom = [y for y in starts if y < mid], [y for y in starts if y >= mid]
+    if not bottom:
+        run(top, "top", None)
         return
     import concurrent.futures
 
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        other = pool.submit(run, starts[1::2])
-        run(starts[::2])
+        other = pool.submit(run, bottom, "bottom", "top")
+        run(top, "top", "bottom")
         other.result()
 
 
-def _glare_multiscale(src, key, border, strength):
+def _glare_multiscale(src, key, border, strength, out=None):
     core, levels, corr = _split_cached(key)
     h, w = src.shape[:2]
     fmax = levels[-1][0]
     hp, wp = -(-h // fmax) * fmax, -(-w // fmax) * fmax
+    padded = (hp, wp) != (h, w)
     # The full-size result first, while the memory the previous stage freed is still in one piece
     # (allocated after the smaller buffers it had to be fresh memory: measured on a 4K grade, RSS
-    # grew 106 MB in this stage instead of 27).
-    result = np.empty((hp, wp, 4), np.float32)
+    # grew 106 MB in this stage instead of 27); none when ``out`` can take it.
+    result = out if out is not None and not padded else np.empty((hp, wp, 4), np.float32)
     base = src
-    if (hp, wp) != (h, w):
+    if padded:
         base = cv2.copyMakeBorder(src, 0, hp - h, 0, wp - w, border, value=0.0)
     # Block means per level (cv2 INTER_AREA at an integer factor is the exact block mean).
     means = []
@@ -1124,7 +1161,7 @@ def _glare_multiscale(src, key, border, strength):
         bad = int(np.count_nonzero(~np.isfinite(src)))
         raise ValueError(f"glare: the input has {bad} non-finite values (NaN or inf)")
     # Coarse to fine: convolve each level, add the coarser result, upsample (bilinear ×2 keeps
-    # the sum exactly).
+    # the sum exactly); the finest level's result is brought to full size by _compose.
     acc = None
     for li in range(len(levels) - 1, -1, -1):
         _, kern = levels[li]
@@ -1136,27 +1173,33 @@ def _glare_multiscale(src, key, border, strength):
         conv = _convolve_channels(img, spectra, rho, shape, border)
         if acc is not None:
             conv += acc
-        tgt = means[li - 1].shape[:2] if li > 0 else (hp, wp)
-        acc = cv2.resize(conv, (tgt[1], tgt[0]), dst=np.empty(tgt + (4,), np.float32) if li > 0
-                         else result, interpolation=cv2.INTER_LINEAR)
-    if strength != 1.0:
-        acc *= np.float32(strength)
-    k0 = strength * core.astype(np.float64)
-    r0 = core.shape[0] // 2
-    k0[r0, r0] += 1.0 - strength
-    _add_filtered(acc, base, cv2.flip(k0.astype(np.float32), -1), border)
+        if li == 0:
+            acc = conv
+            break
+        tgt = means[li - 1].shape[:2]
+        acc = cv2.resize(conv, (tgt[1], tgt[0]), dst=np.empty(tgt + (4,), np.float32),
+                         interpolation=cv2.INTER_LINEAR)
     # Exact near kernel around the brightest pixels (and, with border="reflect", around their
-    # mirror images beyond the frame, which the padded convolutions saw).
+    # mirror images beyond the frame, which the padded convolutions saw): their values are taken
+    # now, before the result may overwrite the input.
     f1 = levels[0][0]
     cw = corr.shape[2] // 2
     mirror = border == cv2.BORDER_REFLECT
+    stars = []
     for p in _bright_pixels(base, means[0][:, :, 1], f1):
         y, x = divmod(int(p), wp)
-        value = np.float32(strength) * base[y, x, :]
         ys, xs = [y], [x]
         if mirror:
             ys += [v for v in (-1 - y, 2 * hp - 1 - y) if -cw <= v < h + cw]
             xs += [v for v in (-1 - x, 2 * wp - 1 - x) if -cw <= v < w + cw]
+        stars.append((np.float32(strength) * base[y, x, :], ys, xs))
+    del means
+    k0 = strength * core.astype(np.float64)
+    r0 = core.shape[0] // 2
+    k0[r0, r0] += 1.0 - strength
+    _compose(result, base, acc, np.float32(strength), cv2.flip(k0.astype(np.float32), -1), border)
+    del acc
+    for value, ys, xs in stars:
         for yv in ys:
             y0, y1 = max(0, yv - cw), min(h, yv + cw + 1)
             if y0 >= y1:
@@ -1167,8 +1210,13 @@ def _glare_multiscale(src, key, border, strength):
                     continue
                 patch = corr[yv % f1, xv % f1, y0 - yv + cw: y1 - yv + cw,
                              x0 - xv + cw: x1 - xv + cw, :]
-                acc[y0:y1, x0:x1, :] += value * patch
-    return acc[:h, :w] if (hp, wp) != (h, w) else acc
+                result[y0:y1, x0:x1, :] += value * patch
+    if padded:
+        if out is None:
+            return result[:h, :w]
+        np.copyto(out, result[:h, :w])
+        return out
+    return result
 
 
 def glare_Spencer1995(
@@ -1183,6 +1231,7 @@ def glare_Spencer1995(
     seed: int = 0,
     border: str = "reflect",
     method: str = "multiscale",
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Glare and stellations of Jensen et al. 2001 §3.3: convolve with the eye's PSF.
 
@@ -1220,10 +1269,15 @@ def glare_Spencer1995(
         0.25° (12-48 px). Energy is conserved exactly; elsewhere the far part is smoothed over
         about two pixels. Measured error on a 4K star field: < 1e-3 of the peak (see
         ``bench/glare_validation.py``).
+    out : ndarray, optional
+        float32 C-contiguous array of the input's shape to write the result into; it may be the
+        input itself (the multiscale method then needs no second full-size frame). Default: a
+        new array.
 
     Returns
     -------
     ndarray, float32 (H, W, 4)
+        ``out`` if given.
 
     Notes
     -----
@@ -1244,6 +1298,8 @@ def glare_Spencer1995(
     h, w = src.shape[:2]
     if h == 0 or w == 0:
         raise ValueError(f"glare: empty image of shape {src.shape}")
+    if out is not None:
+        check_out(out, src.shape)
     ppd = pixels_per_degree(w, fov_deg)
     if isinstance(psf, str) and psf == "auto" and L_wa_cd_m2 is None:
         L_wa_cd_m2 = adaptation_luminance(src)
@@ -1251,17 +1307,26 @@ def glare_Spencer1995(
     if strength == 0.0:
         if not np.all(np.isfinite(src)):
             raise ValueError("glare: the input has non-finite values (NaN or inf)")
-        return src.copy()
+        if out is None:
+            return src.copy()
+        np.copyto(out, src)
+        return out
     key = (ppd, weights, float(stellation), float(kernel_radius_deg), int(seed))
     cvb = _BORDERS[border]
     if method == "direct":
         if not np.all(np.isfinite(src)):
             raise ValueError("glare: the input has non-finite values (NaN or inf)")
-        out = _glare_direct(src, _kernel_cached(*key), cvb)
+        res = _glare_direct(src, _kernel_cached(*key), cvb)
         if strength != 1.0:
-            out = np.float32(strength) * out + np.float32(1.0 - strength) * src
-        return out.astype(np.float32, copy=False)
-    return _glare_multiscale(src, key, cvb, float(strength))
+            res = np.float32(strength) * res + np.float32(1.0 - strength) * src
+        res = res.astype(np.float32, copy=False)
+        if out is None:
+            return res
+        np.copyto(out, res)
+        return out
+    if out is not None and not src.flags["C_CONTIGUOUS"]:
+        src = np.ascontiguousarray(src)
+    return _glare_multiscale(src, key, cvb, float(strength), out)
 
 
 def glare(xyzv, **params) -> np.ndarray:

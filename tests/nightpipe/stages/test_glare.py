@@ -270,6 +270,30 @@ def test_odd_sizes_and_uniform_field():
     np.testing.assert_allclose(out, 0.5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("shape", [(300, 420), (37, 53), (700, 64)])
+@pytest.mark.parametrize("strength", [1.0, 0.4, 0.0])
+def test_out_may_be_the_input(shape, strength):
+    # in place, the result is the out-of-place one bit for bit: each strip of the full-size pass
+    # is written only once the rows it reads are done, across the two threads' halves too
+    rng = np.random.default_rng(13)
+    img = (1e-3 * rng.uniform(0.5, 1.5, shape + (4,))).astype(np.float32)
+    img[rng.integers(0, shape[0], 25), rng.integers(0, shape[1], 25)] = 3.0  # stars
+    keep = img.copy()
+    want = glare(img, fov_deg=20.0, strength=strength)
+    assert np.array_equal(img, keep)  # without out, the input is untouched
+    y = img.copy()
+    assert glare(y, fov_deg=20.0, strength=strength, out=y) is y
+    assert np.array_equal(y.view(np.uint32), want.view(np.uint32))
+    z = np.full_like(img, np.nan)
+    assert glare(img, fov_deg=20.0, strength=strength, out=z) is z
+    assert np.array_equal(z.view(np.uint32), want.view(np.uint32))
+    d = img.copy()
+    assert glare(d, fov_deg=20.0, strength=strength, method="direct", out=d) is d
+    np.testing.assert_allclose(d, glare(img, fov_deg=20.0, strength=strength, method="direct"))
+    with pytest.raises(ValueError, match="out must be"):
+        glare(img, fov_deg=20.0, out=np.empty(shape + (3,), np.float32))
+
+
 def test_rejects_bad_input():
     img = np.zeros((8, 8, 4), np.float32)
     with pytest.raises(ValueError, match=r"\(H, W, 4\)"):
