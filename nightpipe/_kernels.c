@@ -579,6 +579,110 @@ static Py_ssize_t count_above(const float *restrict v, Py_ssize_t n, Py_ssize_t 
     return total;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the full-resolution levels of an atlas batch (detail.py, _fine_chain):
+ *   acc = E · w_{F−1};  for j = F−1 … 1:  acc = G_j ∗ acc + E · w_{j−1}
+ * w_j = lut[k][j] (lut: (N, F)), k = round-half-even(S · scale) clamped to the table; G_j the
+ * separable kernel of row j of kern ((F, K), centred, radius radii[j]), zero beyond the batch
+ * (cv2.sepFilter2D with BORDER_CONSTANT). E: (n, R, 4); out: (n, R, 4).
+ */
+
+/* Horizontal pass of one row of 4-channel pixels with a symmetric kernel k of radius r, zero
+ * beyond [0, R): out[x] = k[r] in[x] + Σ_t k[r − t] (in[x − t] + in[x + t]). */
+NP_CLONES
+static void fine_hrow(const float *restrict in, Py_ssize_t R, const float *restrict k, int r,
+                      float *restrict out) {
+    const Py_ssize_t Q = 4 * R;
+    for (Py_ssize_t q = 0; q < Q; q++)
+        out[q] = k[r] * in[q];
+    for (int t = 1; t <= r; t++) {
+        const float kt = k[r - t];
+        const Py_ssize_t d = 4 * (Py_ssize_t)t;
+        if (2 * d >= Q) { /* a row shorter than the kernel: every tap checked */
+            for (Py_ssize_t q = 0; q < Q; q++) {
+                const float left = q >= d ? in[q - d] : 0.0f;
+                const float right = q + d < Q ? in[q + d] : 0.0f;
+                out[q] += kt * (left + right);
+            }
+            continue;
+        }
+        for (Py_ssize_t q = 0; q < d; q++) /* left edge: nothing beyond column 0 */
+            out[q] += kt * in[q + d];
+        for (Py_ssize_t q = d; q < Q - d; q++)
+            out[q] += kt * (in[q - d] + in[q + d]);
+        for (Py_ssize_t q = Q - d; q < Q; q++) /* right edge */
+            out[q] += kt * in[q - d];
+    }
+}
+
+/* Vertical pass for row y of a (n, Q) plane, zero beyond [0, n), then + E · w (w: per value).
+ * rows[t], t = 0 … 2r: the plane's rows y − r … y + r (a row of zeros beyond the plane). */
+NP_CLONES
+static void fine_vrow(const float *const *rows, Py_ssize_t Q, const float *restrict k, int r,
+                      const float *restrict E, const float *restrict wk, float *restrict out) {
+    const float *restrict c = rows[r];
+    for (Py_ssize_t q = 0; q < Q; q++)
+        out[q] = k[r] * c[q];
+    for (int t = 1; t <= r; t++) {
+        const float kt = k[r - t];
+        const float *restrict up = rows[r - t], *restrict dn = rows[r + t];
+        for (Py_ssize_t q = 0; q < Q; q++)
+            out[q] += kt * (up[q] + dn[q]);
+    }
+    for (Py_ssize_t q = 0; q < Q; q++)
+        out[q] += E[q] * wk[q];
+}
+
+static int fine_chain(const float *E, const float *S, Py_ssize_t n, Py_ssize_t R, const float *lut,
+                      Py_ssize_t N, int F, float scale, const float *kern, Py_ssize_t K,
+                      const int *radii, float *out) {
+    const Py_ssize_t P = n * R, Q = 4 * R;
+    float *tmp = malloc(sizeof(float) * 4 * P);
+    int32_t *idx = malloc(sizeof(int32_t) * P);
+    float *w = malloc(sizeof(float) * Q);
+    float *zero = calloc((size_t)Q, sizeof(float));
+    if (!tmp || !idx || !w || !zero) {
+        free(tmp);
+        free(idx);
+        free(w);
+        free(zero);
+        return -1;
+    }
+    const float top = (float)(N - 1);
+    for (Py_ssize_t p = 0; p < P; p++) {
+        float c = S[p] * scale;
+        c = c > 0.0f ? c : 0.0f;
+        c = c < top ? c : top;
+        idx[p] = (int32_t)((c + 8388608.0f) - 8388608.0f);
+    }
+    for (Py_ssize_t p = 0; p < P; p++) {
+        const float wt = lut[(Py_ssize_t)idx[p] * F + (F - 1)];
+        for (int ch = 0; ch < 4; ch++)
+            out[4 * p + ch] = E[4 * p + ch] * wt;
+    }
+    for (int j = F - 1; j >= 1; j--) {
+        const float *k = kern + K * j;
+        const int r = radii[j];
+        for (Py_ssize_t y = 0; y < n; y++)
+            fine_hrow(out + Q * y, R, k, r, tmp + Q * y);
+        for (Py_ssize_t y = 0; y < n; y++) {
+            for (Py_ssize_t x = 0; x < R; x++) {
+                const float wx = lut[(Py_ssize_t)idx[R * y + x] * F + (j - 1)];
+                w[4 * x] = w[4 * x + 1] = w[4 * x + 2] = w[4 * x + 3] = wx;
+            }
+            const float *rows[2 * 32 + 1];
+            for (int t = -r; t <= r; t++)
+                rows[t + r] = (y + t >= 0 && y + t < n) ? tmp + Q * (y + t) : zero;
+            fine_vrow(rows, Q, k, r, E + Q * y, w, out + Q * y);
+        }
+    }
+    free(tmp);
+    free(idx);
+    free(w);
+    free(zero);
+    return 0;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -888,6 +992,70 @@ static PyObject *py_count_above(PyObject *self, PyObject *args) {
     return PyLong_FromSsize_t(count);
 }
 
+static PyObject *py_fine_chain(PyObject *self, PyObject *args) {
+    PyObject *E_o, *S_o, *lut_o, *kern_o, *radii_o, *out_o;
+    Py_ssize_t n, R, N, K;
+    int F;
+    float scale;
+    if (!PyArg_ParseTuple(args, "OOnnOnifOnOO:fine_chain", &E_o, &S_o, &n, &R, &lut_o, &N, &F,
+                          &scale, &kern_o, &K, &radii_o, &out_o))
+        return NULL;
+    if (n < 1 || R < 1 || N < 1 || F < 1 || K < 1) {
+        PyErr_SetString(PyExc_ValueError, "fine_chain: bad sizes");
+        return NULL;
+    }
+    Py_buffer E, S, lut, kern, radii, out;
+    if (get_floats(E_o, &E, 0, 4 * n * R, "fine_chain E") < 0)
+        return NULL;
+    if (get_floats(S_o, &S, 0, n * R, "fine_chain S") < 0)
+        goto fail_E;
+    if (get_floats(lut_o, &lut, 0, (Py_ssize_t)F * N, "fine_chain lut") < 0)
+        goto fail_S;
+    if (get_floats(kern_o, &kern, 0, (Py_ssize_t)F * K, "fine_chain kern") < 0)
+        goto fail_lut;
+    if (PyObject_GetBuffer(radii_o, &radii, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        goto fail_kern;
+    if (radii.itemsize != 4 || radii.len / 4 < F || !radii.format ||
+        (strcmp(radii.format, "i") != 0 && strcmp(radii.format, "l") != 0)) {
+        PyErr_SetString(PyExc_TypeError, "fine_chain: radii must be int32, one per level");
+        goto fail_radii;
+    }
+    for (int j = 1; j < F; j++) {
+        int r = ((const int *)radii.buf)[j];
+        if (r < 0 || r > 32 || 2 * r + 1 > K) {
+            PyErr_SetString(PyExc_ValueError, "fine_chain: a kernel radius exceeds its row");
+            goto fail_radii;
+        }
+    }
+    if (get_floats(out_o, &out, 1, 4 * n * R, "fine_chain out") < 0)
+        goto fail_radii;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = fine_chain((const float *)E.buf, (const float *)S.buf, n, R, (const float *)lut.buf, N, F,
+                    scale, (const float *)kern.buf, K, (const int *)radii.buf, (float *)out.buf);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&radii);
+    PyBuffer_Release(&kern);
+    PyBuffer_Release(&lut);
+    PyBuffer_Release(&S);
+    PyBuffer_Release(&E);
+    if (rc < 0)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+fail_radii:
+    PyBuffer_Release(&radii);
+fail_kern:
+    PyBuffer_Release(&kern);
+fail_lut:
+    PyBuffer_Release(&lut);
+fail_S:
+    PyBuffer_Release(&S);
+fail_E:
+    PyBuffer_Release(&E);
+    return NULL;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -940,6 +1108,11 @@ static PyMethodDef methods[] = {
     {"count_above", py_count_above, METH_VARARGS,
      "count_above(src, offset, n, stride, thr): how many of src[offset + i·stride], i < n, exceed "
      "thr (ward.py, clipped_pixel_count)."},
+    {"fine_chain", py_fine_chain, METH_VARARGS,
+     "fine_chain(E, S, n, R, lut, N, F, scale, kern, K, radii, out): the full-resolution levels "
+     "of an atlas batch E (n, R, 4) by σ map S: acc = E·w_{F−1}, then acc = G_j ∗ acc + E·w_{j−1} "
+     "for j = F−1 … 1 (lut (N, F), nearest sample; kern (F, K) centred kernels of radii (F,) "
+     "int32; zero beyond the batch) into out (detail.py, _fine_chain)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

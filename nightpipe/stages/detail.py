@@ -1386,9 +1386,24 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
         with lock:
             return next(order, None)
 
+    native = _native.kernels()
+    if native is not None:  # the chain in one compiled call per batch, into a new array
+        fine_lut = np.ascontiguousarray(np.asarray(table[:F], np.float32).T)
+        K = max([kk.size for kk in kernels.values()] + [1])
+        rows = np.zeros((F, K), np.float32)
+        radii = np.zeros(F, np.int32)
+        for j, kk in kernels.items():
+            rows[j, :kk.size] = kk.ravel()
+            radii[j] = kk.size // 2
+
     def fine(k, ws):
         R, batch = batches[k]
         Eb, Sb = _atlas_fill(src, S, M, R, batch, plan.halo, ws)
+        if native is not None:
+            res = np.empty(Eb.shape, np.float32)
+            native.fine_chain(Eb, Sb, Sb.shape[0], Sb.shape[1], fine_lut, fine_lut.shape[0], F,
+                              scale, rows, K, radii, res)
+            return res
         return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels).copy()  # (its buffers: ws's)
 
     results = {}  # the batches' results by batch

@@ -157,3 +157,31 @@ def test_clipped_pixel_count_matches_numpy(monkeypatch):
         got = clipped_pixel_count(a)
         monkeypatch.setenv(_native.ENV, "0")
         assert got == clipped_pixel_count(a) == int(np.count_nonzero(a[..., 1] > 1.0))
+
+
+def test_fine_chain_matches_the_opencv_formulation():
+    import math
+
+    from nightpipe import _kernels
+
+    rng = np.random.default_rng(10)
+    plan = D._plan_levels(10.25, (2160, 3840), D.LEVEL_RATIO)
+    lv, v, F = plan.sigma, [s * s for s in plan.sigma], plan.n_fine
+    top = lv[plan.n_real - 1]
+    table = D._level_weights(plan, np.linspace(0.0, top, D._LUT_NEAREST_SIZE) ** 2)
+    scale = (D._LUT_NEAREST_SIZE - 1) / top
+    kernels = {1: D._gaussian_kernel(lv[1])}
+    kernels.update({j: D._gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
+    for n, R in ((120, 92), (30, 7), (5, 40)):  # rows and columns shorter than the kernels too
+        E = (10.0 ** rng.uniform(-4, 1, (n, R, 4))).astype(np.float32)
+        S = rng.uniform(0, 3, (n, R)).astype(np.float32)
+        want = D._fine_chain(E, S, D._Workspace(), D._luts_replicated(table[:F]), scale, plan,
+                             kernels).copy()
+        K = max(k.size for k in kernels.values())
+        rows, radii = np.zeros((F, K), np.float32), np.zeros(F, np.int32)
+        for j, k in kernels.items():
+            rows[j, :k.size], radii[j] = k.ravel(), k.size // 2
+        lut = np.ascontiguousarray(np.asarray(table[:F], np.float32).T)
+        got = np.empty_like(E)
+        _kernels.fine_chain(E, S, n, R, lut, lut.shape[0], F, scale, rows, K, radii, got)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6 * float(np.abs(want).max()))
