@@ -683,6 +683,64 @@ static int fine_chain(const float *E, const float *S, Py_ssize_t n, Py_ssize_t R
     return 0;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Loss of detail: the coarse result brought up to full resolution and cropped (detail.py, the end
+ * of _fast_scatter): rows [y0, y1) of out (H, W, 4) = cv2.pyrUp(C) at canvas position (y + M,
+ * x + M), C: (h2, w2, 4). Per axis, upsampled position 2i takes (C[i−1] + 6 C[i] + C[i+1]) / 8
+ * and 2i + 1 takes (4 C[i] + 4 C[i+1]) / 8 (the horizontal pass first, then the vertical one and
+ * the 1/64, as OpenCV does); the crop lies ≥ 2 canvas px inside C's edges, so no border rule is
+ * needed (the caller checks).
+ */
+NP_CLONES
+static void up_hrow(const float *restrict c, Py_ssize_t W, Py_ssize_t M, float *restrict out) {
+    for (Py_ssize_t x = 0; x < W; x++) {
+        const Py_ssize_t u = x + M, i = u >> 1;
+        const float *p = c + 4 * i;
+        for (int ch = 0; ch < 4; ch++) {
+            const float even = (p[ch - 4] + p[ch + 4]) + p[ch] * 6.0f;
+            const float odd = (p[ch] + p[ch + 4]) * 4.0f;
+            out[4 * x + ch] = (u & 1) ? odd : even;
+        }
+    }
+}
+
+NP_CLONES
+static void up_vrow(const float *restrict a, const float *restrict b, const float *restrict c,
+                    Py_ssize_t Q, int odd, float *restrict out) {
+    if (odd)
+        for (Py_ssize_t q = 0; q < Q; q++)
+            out[q] = ((b[q] + c[q]) * 4.0f) * (1.0f / 64.0f);
+    else
+        for (Py_ssize_t q = 0; q < Q; q++)
+            out[q] = ((a[q] + c[q]) + b[q] * 6.0f) * (1.0f / 64.0f);
+}
+
+static int up_crop(const float *C, Py_ssize_t h2, Py_ssize_t w2, float *out, Py_ssize_t H,
+                   Py_ssize_t W, Py_ssize_t M, Py_ssize_t y0, Py_ssize_t y1) {
+    const Py_ssize_t Q = 4 * W;
+    float *ring = malloc(sizeof(float) * Q * 3);
+    Py_ssize_t key[3] = {-1, -1, -1};
+    if (!ring)
+        return -1;
+    (void)h2;
+    for (Py_ssize_t y = y0; y < y1; y++) {
+        const Py_ssize_t v = y + M, i = v >> 1;
+        const float *rows[3];
+        for (int d = -1; d <= 1; d++) { /* C rows i − 1, i, i + 1, filtered along x */
+            const Py_ssize_t r = i + d;
+            const int slot = (int)(r % 3);
+            if (key[slot] != r) {
+                up_hrow(C + 4 * w2 * r, W, M, ring + Q * slot);
+                key[slot] = r;
+            }
+            rows[d + 1] = ring + Q * slot;
+        }
+        up_vrow(rows[0], rows[1], rows[2], Q, (int)(v & 1), out + Q * y);
+    }
+    free(ring);
+    return 0;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -1056,6 +1114,35 @@ fail_E:
     return NULL;
 }
 
+static PyObject *py_up_crop(PyObject *self, PyObject *args) {
+    PyObject *C_o, *out_o;
+    Py_ssize_t h2, w2, H, W, M, y0, y1;
+    if (!PyArg_ParseTuple(args, "OnnOnnnnn:up_crop", &C_o, &h2, &w2, &out_o, &H, &W, &M, &y0, &y1))
+        return NULL;
+    /* the crop's canvas rows/columns [M, M + H) need C rows (M − 1)/2 − 1 … (M + H)/2 + 1 */
+    if (H < 1 || W < 1 || M < 2 || y0 < 0 || y1 > H || y0 > y1 || (M + H) / 2 + 1 >= h2 ||
+        (M + W) / 2 + 1 >= w2) {
+        PyErr_SetString(PyExc_ValueError, "up_crop: the crop must lie 2 px inside the canvas");
+        return NULL;
+    }
+    Py_buffer C, out;
+    if (get_floats(C_o, &C, 0, 4 * h2 * w2, "up_crop C") < 0)
+        return NULL;
+    if (get_floats(out_o, &out, 1, 4 * H * W, "up_crop out") < 0) {
+        PyBuffer_Release(&C);
+        return NULL;
+    }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = up_crop((const float *)C.buf, h2, w2, (float *)out.buf, H, W, M, y0, y1);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&C);
+    if (rc < 0)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -1113,6 +1200,9 @@ static PyMethodDef methods[] = {
      "of an atlas batch E (n, R, 4) by σ map S: acc = E·w_{F−1}, then acc = G_j ∗ acc + E·w_{j−1} "
      "for j = F−1 … 1 (lut (N, F), nearest sample; kern (F, K) centred kernels of radii (F,) "
      "int32; zero beyond the batch) into out (detail.py, _fine_chain)."},
+    {"up_crop", py_up_crop, METH_VARARGS,
+     "up_crop(C, h2, w2, out, H, W, M, y0, y1): rows [y0, y1) of out (H, W, 4) = cv2.pyrUp(C) "
+     "cropped at canvas offset (M, M); C: (h2, w2, 4) (detail.py, the end of _fast_scatter)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

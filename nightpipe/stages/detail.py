@@ -1425,6 +1425,12 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
         out = np.empty((H, W, 4), np.float32)
     if coarse:
         C1 = _coarse(plan, 1, exact, P, mom, ws, _Pool())
+    if coarse and native is not None and M >= 2 and (M + H) // 2 + 1 < h2 and (M + W) // 2 + 1 < w2:
+        # brought up, cropped and written in one compiled pass on two threads (cv2.pyrUp runs on
+        # one core: 0.035 s, and the copy out of it 0.018 s, at 4K; this: 0.017 s)
+        _native.on_two_threads(lambda y0, y1: native.up_crop(C1, h2, w2, out, H, W, M, y0, y1), H)
+        del C1
+    elif coarse:
         for y0, y1, _, _ in _strips(H, W, 0):  # out = the coarse result, brought up and cropped
             cs, ce = max(0, (y0 + M) // 2 - 2), min(h2, (y1 + M + 1) // 2 + 2)
             up = ws.get("strip_e", (2 * (ce - cs), 2 * w2, 4))

@@ -185,3 +185,20 @@ def test_fine_chain_matches_the_opencv_formulation():
         got = np.empty_like(E)
         _kernels.fine_chain(E, S, n, R, lut, lut.shape[0], F, scale, rows, K, radii, got)
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6 * float(np.abs(want).max()))
+
+
+@pytest.mark.parametrize("H,W,M", [(37, 53, 10), (5, 7, 2), (1, 1, 4), (64, 3, 6)])
+def test_up_crop_matches_cv2_pyrup(H, W, M):
+    import cv2
+
+    from nightpipe import _kernels
+
+    rng = np.random.default_rng(11)
+    h2, w2 = (H + 2 * M + 1) // 2, (W + 2 * M + 1) // 2
+    C = rng.uniform(-1, 1, (h2, w2, 4)).astype(np.float32)
+    want = cv2.pyrUp(C, dstsize=(2 * w2, 2 * h2))[M:M + H, M:M + W]
+    got = np.full((H, W, 4), np.nan, np.float32)
+    _kernels.up_crop(C, h2, w2, got, H, W, M, 0, H)
+    np.testing.assert_allclose(got, want, rtol=0, atol=3e-7)
+    with pytest.raises(ValueError, match="inside the canvas"):
+        _kernels.up_crop(C, h2, w2, got, H, W, 1, 0, H)  # the crop would touch the canvas edge
