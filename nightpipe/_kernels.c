@@ -741,6 +741,157 @@ static int up_crop(const float *C, Py_ssize_t h2, Py_ssize_t w2, float *out, Py_
     return 0;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Glare: the full-size pass (nightpipe/stages/glare.py, _compose), rows [y0, y1) of
+ *   dst = strength · up2(low) + img ⋆ K
+ * up2: cv2.resize INTER_LINEAR ×2 of low (h/2, w/2, 4): position 2i takes ¼ low[i−1] + ¾ low[i],
+ * 2i + 1 takes ¾ low[i] + ¼ low[i+1], clamped at the edges (horizontal, then vertical);
+ * img ⋆ K: correlation with the (2r+1)² kernel K (cv2.filter2D), beyond the image its mirror
+ * (reflect = 1, BORDER_REFLECT) or 0; row y goes to dst row y − dst_row0. dst must not be img
+ * (the caller keeps the rows it reads).
+ */
+NP_CLONES
+static void up2_hrow(const float *restrict l, Py_ssize_t wl, Py_ssize_t w, float *restrict out) {
+    for (Py_ssize_t x = 0; x < w; x++) {
+        const Py_ssize_t i = x >> 1;
+        const Py_ssize_t j = (x & 1) ? (i + 1 < wl ? i + 1 : wl - 1) : (i > 0 ? i - 1 : 0);
+        const float *a = l + 4 * i, *b = l + 4 * j;
+        for (int ch = 0; ch < 4; ch++)
+            out[4 * x + ch] = a[ch] * 0.75f + b[ch] * 0.25f;
+    }
+}
+
+/* Eight floats in a register (GCC and Clang vector extensions; unaligned loads and stores go
+ * through memcpy). */
+typedef float np_v8 __attribute__((vector_size(32)));
+
+static inline np_v8 v8_load(const float *p) {
+    np_v8 v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+static inline void v8_store(float *p, np_v8 v) { memcpy(p, &v, sizeof v); }
+
+NP_CLONES
+static void compose_row(const float *restrict ha, const float *restrict hb,
+                        const float *const *rows, const float *restrict K, int r, float strength,
+                        Py_ssize_t Q, float *restrict o) {
+    const Py_ssize_t n = 2 * (Py_ssize_t)r + 1;
+    Py_ssize_t q = 0;
+    /* all taps summed in registers, four independent sums of 8 floats (the adds' latency), one
+     * store each */
+    for (; q + 32 <= Q; q += 32) {
+        np_v8 a0 = (v8_load(ha + q) * 0.75f + v8_load(hb + q) * 0.25f) * strength;
+        np_v8 a1 = (v8_load(ha + q + 8) * 0.75f + v8_load(hb + q + 8) * 0.25f) * strength;
+        np_v8 a2 = (v8_load(ha + q + 16) * 0.75f + v8_load(hb + q + 16) * 0.25f) * strength;
+        np_v8 a3 = (v8_load(ha + q + 24) * 0.75f + v8_load(hb + q + 24) * 0.25f) * strength;
+        for (Py_ssize_t dy = 0; dy < n; dy++) {
+            const float *p = rows[dy] + q;
+            for (Py_ssize_t dx = 0; dx < n; dx++) {
+                const float k = K[dy * n + dx];
+                const float *s = p + 4 * dx;
+                a0 += k * v8_load(s);
+                a1 += k * v8_load(s + 8);
+                a2 += k * v8_load(s + 16);
+                a3 += k * v8_load(s + 24);
+            }
+        }
+        v8_store(o + q, a0);
+        v8_store(o + q + 8, a1);
+        v8_store(o + q + 16, a2);
+        v8_store(o + q + 24, a3);
+    }
+    for (; q + 8 <= Q; q += 8) {
+        np_v8 acc = (v8_load(ha + q) * 0.75f + v8_load(hb + q) * 0.25f) * strength;
+        for (Py_ssize_t dy = 0; dy < n; dy++) {
+            const float *p = rows[dy] + q;
+            for (Py_ssize_t dx = 0; dx < n; dx++)
+                acc += K[dy * n + dx] * v8_load(p + 4 * dx);
+        }
+        v8_store(o + q, acc);
+    }
+    for (; q < Q; q++) {
+        float acc = (ha[q] * 0.75f + hb[q] * 0.25f) * strength;
+        for (Py_ssize_t dy = 0; dy < n; dy++)
+            for (Py_ssize_t dx = 0; dx < n; dx++)
+                acc += K[dy * n + dx] * rows[dy][q + 4 * dx];
+        o[q] = acc;
+    }
+}
+
+/* Image row yy padded by r columns on each side (its mirror, or 0) into p (4 (w + 2r) floats);
+ * rows beyond the image: their mirror, or 0. */
+static void compose_pad_row(const float *img, Py_ssize_t h, Py_ssize_t w, Py_ssize_t yy, int r,
+                            int reflect_border, float *p) {
+    const Py_ssize_t wp = w + 2 * r;
+    if (yy < 0 || yy >= h) {
+        if (!reflect_border) {
+            memset(p, 0, sizeof(float) * 4 * wp);
+            return;
+        }
+        yy = reflect(yy, h);
+    }
+    const float *row = img + 4 * w * yy;
+    memcpy(p + 4 * r, row, sizeof(float) * 4 * w);
+    for (Py_ssize_t c = 0; c < r; c++) {
+        if (reflect_border) {
+            memcpy(p + 4 * c, row + 4 * reflect(c - r, w), 4 * sizeof(float));
+            memcpy(p + 4 * (w + r + c), row + 4 * reflect(w + c, w), 4 * sizeof(float));
+        } else {
+            memset(p + 4 * c, 0, 4 * sizeof(float));
+            memset(p + 4 * (w + r + c), 0, 4 * sizeof(float));
+        }
+    }
+}
+
+static int compose_rows(const float *img, Py_ssize_t h, Py_ssize_t w, const float *low,
+                        Py_ssize_t hl, Py_ssize_t wl, float strength, const float *K, int r,
+                        int reflect_border, float *dst, Py_ssize_t y0, Py_ssize_t y1,
+                        Py_ssize_t dst_row0) {
+    const Py_ssize_t Q = 4 * w, n = 2 * (Py_ssize_t)r + 1, wp = w + 2 * r;
+    float *up = malloc(sizeof(float) * Q * 2);        /* low rows brought up along x, slot i mod 2 */
+    float *ring = malloc(sizeof(float) * 4 * wp * n); /* padded image rows, slot (row mod n) */
+    Py_ssize_t key[2 * 16 + 1], up_key[2] = {-1, -1};
+    if (!up || !ring) {
+        free(up);
+        free(ring);
+        return -1;
+    }
+    for (Py_ssize_t d = 0; d < n; d++)
+        key[d] = PY_SSIZE_T_MIN;
+    for (Py_ssize_t y = y0; y < y1; y++) {
+        const float *order[2 * 16 + 1];
+        for (Py_ssize_t d = 0; d < n; d++) {
+            const Py_ssize_t yy = y - r + d;
+            const Py_ssize_t slot = ((yy % n) + n) % n;
+            float *p = ring + 4 * wp * slot;
+            if (key[slot] != yy) {
+                compose_pad_row(img, h, w, yy, r, reflect_border, p);
+                key[slot] = yy;
+            }
+            order[d] = p;
+        }
+        /* bilinear ×2 of low: row i and its neighbour, horizontally then vertically */
+        const Py_ssize_t i = y >> 1;
+        const Py_ssize_t j = (y & 1) ? (i + 1 < hl ? i + 1 : hl - 1) : (i > 0 ? i - 1 : 0);
+        const float *hrow[2];
+        const Py_ssize_t want[2] = {i, j};
+        for (int t = 0; t < 2; t++) {
+            float *slot = up + Q * (want[t] & 1);
+            if (up_key[want[t] & 1] != want[t]) {
+                up2_hrow(low + 4 * wl * want[t], wl, w, slot);
+                up_key[want[t] & 1] = want[t];
+            }
+            hrow[t] = slot;
+        }
+        compose_row(hrow[0], hrow[1], order, K, r, strength, Q, dst + Q * (y - dst_row0));
+    }
+    free(up);
+    free(ring);
+    return 0;
+}
+
 /* A float32 buffer of the caller's object, checked for size (in floats) and contiguity. */
 static int get_floats(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t n, const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -1143,6 +1294,57 @@ static PyObject *py_up_crop(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_compose(PyObject *self, PyObject *args) {
+    PyObject *img_o, *low_o, *K_o, *dst_o;
+    Py_ssize_t h, w, hl, wl, y0, y1, dst_row0 = 0;
+    float strength;
+    int r, reflect_border;
+    if (!PyArg_ParseTuple(args, "OnnOnnfOipOnn|n:compose", &img_o, &h, &w, &low_o, &hl, &wl,
+                          &strength, &K_o, &r, &reflect_border, &dst_o, &y0, &y1, &dst_row0))
+        return NULL;
+    if (h < 1 || w < 1 || hl < 1 || wl < 1 || 2 * hl != h || 2 * wl != w || r < 0 || r > 16 ||
+        y0 < 0 ||
+        y1 > h || y0 > y1 || dst_row0 < 0 || dst_row0 > y0) {
+        PyErr_SetString(PyExc_ValueError, "compose: sizes must be (h, w) and (h/2, w/2)");
+        return NULL;
+    }
+    const Py_ssize_t n = 2 * (Py_ssize_t)r + 1;
+    Py_buffer img, low, K, dst;
+    if (get_floats(img_o, &img, 0, 4 * h * w, "compose img") < 0)
+        return NULL;
+    if (get_floats(low_o, &low, 0, 4 * hl * wl, "compose low") < 0)
+        goto fail_img;
+    if (get_floats(K_o, &K, 0, n * n, "compose kernel") < 0)
+        goto fail_low;
+    if (get_floats(dst_o, &dst, 1, 4 * w * (y1 - dst_row0), "compose dst") < 0)
+        goto fail_K;
+    if (dst.buf == img.buf) {
+        PyErr_SetString(PyExc_ValueError, "compose: dst must not be img");
+        PyBuffer_Release(&dst);
+        goto fail_K;
+    }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = compose_rows((const float *)img.buf, h, w, (const float *)low.buf, hl, wl, strength,
+                      (const float *)K.buf, r, reflect_border, (float *)dst.buf, y0, y1,
+                      dst_row0);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&dst);
+    PyBuffer_Release(&K);
+    PyBuffer_Release(&low);
+    PyBuffer_Release(&img);
+    if (rc < 0)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+fail_K:
+    PyBuffer_Release(&K);
+fail_low:
+    PyBuffer_Release(&low);
+fail_img:
+    PyBuffer_Release(&img);
+    return NULL;
+}
+
 static PyObject *py_ln(PyObject *self, PyObject *args) {
     PyObject *src_o, *dst_o;
     if (!PyArg_ParseTuple(args, "OO:ln", &src_o, &dst_o))
@@ -1203,6 +1405,11 @@ static PyMethodDef methods[] = {
     {"up_crop", py_up_crop, METH_VARARGS,
      "up_crop(C, h2, w2, out, H, W, M, y0, y1): rows [y0, y1) of out (H, W, 4) = cv2.pyrUp(C) "
      "cropped at canvas offset (M, M); C: (h2, w2, 4) (detail.py, the end of _fast_scatter)."},
+    {"compose", py_compose, METH_VARARGS,
+     "compose(img, h, w, low, hl, wl, strength, K, r, reflect, dst, y0, y1[, dst_row0]): rows "
+     "[y0, y1) of strength · bilinear ×2 of low + img correlated with the (2r+1)² kernel K "
+     "(mirror or zero border), row y written at dst row y − dst_row0; dst must not be img "
+     "(glare.py, _compose)."},
     {"ln", py_ln, METH_VARARGS,
      "ln(src, dst): dst = ln(max(src, 1e-30)) by the kernels' own float32 logarithm (for tests)."},
     {NULL, NULL, 0, NULL},

@@ -202,3 +202,21 @@ def test_up_crop_matches_cv2_pyrup(H, W, M):
     np.testing.assert_allclose(got, want, rtol=0, atol=3e-7)
     with pytest.raises(ValueError, match="inside the canvas"):
         _kernels.up_crop(C, h2, w2, got, H, W, 1, 0, H)  # the crop would touch the canvas edge
+
+
+@pytest.mark.parametrize("border", ["reflect", "zero"])
+def test_glare_matches_the_opencv_formulation(monkeypatch, border):
+    from nightpipe.stages.glare import glare
+
+    rng = np.random.default_rng(14)
+    img = (1e-3 * rng.uniform(0.5, 1.5, (200, 310, 4))).astype(np.float32)
+    img[rng.integers(0, 200, 30), rng.integers(0, 310, 30)] = 4.0  # stars
+    got = {}
+    for path in ("0", "1"):
+        monkeypatch.setenv(_native.ENV, path)
+        for strength in (1.0, 0.6):
+            x = img.copy()
+            got[path, strength] = glare(x, fov_deg=20.0, strength=strength, border=border, out=x)
+    for strength in (1.0, 0.6):
+        a, b = got["1", strength], got["0", strength]
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 * float(np.abs(b).max()))
