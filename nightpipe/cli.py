@@ -701,13 +701,37 @@ _OWN_PROCESS = False
 
 
 def main(argv=None) -> int:
-    """Console entry point: runs the click group and turns errors into one line."""
+    """Console entry point: runs the click group and turns errors into one line.
+
+    As the ``nightpipe grade`` program (no argv given), the process ends here: stdout and stderr
+    are flushed and it exits at once, without the interpreter's teardown (module by module, a
+    last collection of every object, the libraries' destructors: measured 0.035 s of a 4K grade,
+    once all its work is done and its output renamed into place).
+    """
     global _OWN_PROCESS
     _OWN_PROCESS = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
-    if _OWN_PROCESS and next((a for a in argv if not a.startswith("-")), None) == "grade":
+    grade_program = _OWN_PROCESS and next((a for a in argv if not a.startswith("-")), None) == "grade"
+    if grade_program:
         _single_thread_blas()
         gc.disable()  # for the imports (70 collections, 9 ms); back on once they are done
+    rc = _run(argv)
+    if grade_program and "--debug" not in argv:
+        _exit_now(rc)
+    return rc
+
+
+def _exit_now(rc: int) -> None:
+    """Flush stdout and stderr, then end the process with status rc (os._exit)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said
+            pass
+    os._exit(rc)
+
+
+def _run(argv: list) -> int:
     debug = "--debug" in argv
     try:
         cli.main(args=argv, prog_name="nightpipe", standalone_mode=False)

@@ -233,6 +233,22 @@ def test_keep_freed_memory_gives_threads_the_main_heap():
     assert arenas == {"0": 2, "1": 1}
 
 
+def test_the_grade_program_exits_at_once_with_its_output_flushed(tmp_path):
+    src = tmp_path / "in.exr"
+    write_chart(src)
+    ok = subprocess.run(NIGHTPIPE + ["grade", str(src), "-o", str(tmp_path / "o.exr"), "--stats"],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0 and (tmp_path / "o.exr").exists()
+    assert "total" in ok.stderr and ok.stderr.rstrip().endswith("┘")  # the whole table
+    bad = subprocess.run(NIGHTPIPE + ["grade", str(tmp_path / "nope.exr"), "-o", str(tmp_path / "x.exr")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1 and bad.stderr.startswith("nightpipe: error:")
+    usage = subprocess.run(NIGHTPIPE + ["grade", str(src)], capture_output=True, text=True)
+    assert usage.returncode == 2 and "nightpipe: error:" in usage.stderr
+    # called as a library, main() returns (the caller's process goes on)
+    assert main(["grade", str(src), "-o", str(tmp_path / "lib.exr"), "--quiet"]) == 0
+
+
 def test_grade_changes_malloc_settings_only_as_the_program(tmp_path):
     src = tmp_path / "in.exr"
     write_chart(src)
@@ -243,8 +259,9 @@ def test_grade_changes_malloc_settings_only_as_the_program(tmp_path):
              "print('huge-page advice was', 'on' if m._set_madvise_hugepage(False) else 'off')\n"
              "print('gc', gc.isenabled(), gc.get_freeze_count() > 0)\n")
     as_library = f"cli.main(['grade', {str(src)!r}, '-o', {str(tmp_path / 'a.exr')!r}, '--quiet'])"
+    # (the program exits at the end of main(); kept running here to look at the process after it)
     as_program = (f"sys.argv = ['nightpipe', 'grade', {str(src)!r}, '-o', {str(tmp_path / 'b.exr')!r}, "
-                  f"'--quiet']; cli.main()")
+                  f"'--quiet']; cli._exit_now = lambda rc: None; cli.main()")
     runs = [subprocess.run([sys.executable, "-c", probe.format(call=c)], env=env, capture_output=True,
                            text=True, check=True) for c in (as_library, as_program)]
     outs = [r.stdout.strip().splitlines() for r in runs]
@@ -261,6 +278,7 @@ def test_the_grade_program_asks_numpy_for_one_blas_thread():
     import sys as _sys
 
     code = ("import os, sys; sys.argv = ['nightpipe'] + sys.argv[1:]; from nightpipe.cli import main; "
+            "import nightpipe.cli as c; c._exit_now = lambda rc: None; "
             "main(); print('BLAS', os.environ.get('OPENBLAS_NUM_THREADS'))")
 
     def run(*args, env=None):
