@@ -229,7 +229,7 @@ def apply_matrix(pixels: np.ndarray, M: np.ndarray) -> np.ndarray:
     return p[..., :3] @ np.asarray(M, dtype=np.float32).T
 
 
-def estimate_V_Larson1997(xyz) -> np.ndarray:
+def estimate_V_Larson1997(xyz, dtype=np.float32) -> np.ndarray:
     """Scotopic luminance estimated from photopic XYZ (Larson, Rushmeier & Piatko 1997).
 
         V = Y · [1.33 · (1 + (Y + Z) / X) − 1.68]
@@ -242,10 +242,10 @@ def estimate_V_Larson1997(xyz) -> np.ndarray:
     >>> round(float(estimate_V_Larson1997(np.array([1.0, 1.0, 1.0]))), 4)   # flat white, 1 cd/m²
     2.31
     """
-    p = np.asarray(xyz, dtype=np.float32)
+    p = np.asarray(xyz, dtype=dtype)
     X, Y, Z = p[..., 0], p[..., 1], p[..., 2]
     ok = (X > 0) & (Y > 0)
     with np.errstate(divide="ignore", invalid="ignore"):
         V = Y * (1.33 * (1.0 + (Y + Z) / np.where(ok, X, 1.0)) - 1.68)
-    V = np.where(ok, np.maximum(V, 0.0), 0.0).astype(np.float32)
+    V = np.where(ok, np.maximum(V, 0.0), 0.0).astype(dtype)
     return V

@@ -397,16 +397,35 @@ def shaper_spec(size: int = LUT_SIZE) -> ShaperSpec:
 
 
 def _blueshift_xyz(xyz: np.ndarray, strength: float) -> np.ndarray:
-    """The grade on pixels without V: V estimated (as nightpipe.io does), then the §3.1 stage."""
-    flat = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
-    xyzv = np.empty((1, flat.shape[0], 4), dtype=np.float32)
-    xyzv[0, :, :3] = flat
-    xyzv[0, :, 3] = color.estimate_V_Larson1997(flat)
-    # The OpenCV formulation of the stage, always: the baked files must not depend on whether the
-    # compiled kernels were built (the two differ by float32 rounding, enough to move a code value).
-    out = np.empty_like(xyzv)
-    _blueshift._blueshift_rows(xyzv, out, strength, *_blueshift.XY_NIGHT_BLUE)
-    return out[0, :, :3].reshape(np.shape(xyz))
+    """The grade on pixels without V, in float64: V estimated (Larson et al. 1997, as nightpipe.io
+    does), then the §3.1 stage's formulas (those of ``_blueshift._blueshift_rows``).
+
+    float64, not the stage's float32 passes: OpenCV's and the compiled kernels' float32 logarithms
+    differ in the last bits between CPUs (AVX2, AVX-512) and builds, enough to move a 16-bit code
+    value of the baked table; in float64 a code value would move only on a tie within ~1e-12, so the
+    committed files rebuild byte for byte on any machine.
+    """
+    p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    X, Y, Z = p[:, 0], p[:, 1], p[:, 2]
+    V = color.estimate_V_Larson1997(p, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        span = _blueshift.LOG10_Y_PHOTOPIC - _blueshift.LOG10_Y_SCOTOPIC
+        u = (np.log10(np.maximum(Y, 1e-30)) - _blueshift.LOG10_Y_SCOTOPIC) / span
+    u = np.clip(np.nan_to_num(u, nan=0.0), 0.0, 1.0)
+    s = u * u * (3.0 - 2.0 * u)
+    w = strength * (1.0 - u) ** 2 * (1.0 + 2.0 * u)
+    one_w = (1.0 - strength) + strength * s
+    xb, yb = _blueshift.XY_NIGHT_BLUE
+    Wt = X + Y + Z
+    bad = ~(Wt > 0)
+    Xc, Yc, Zc = (np.where(bad, c, a) for a, c in ((X, xb), (Y, yb), (Z, 1.0 - xb - yb)))
+    Wt = np.where(bad, 1.0, Wt)
+    Yn = Y * one_w + _blueshift.SCOTOPIC_TO_PHOTOPIC_Y * w * V
+    D = np.maximum(Yc * one_w + yb * w * Wt, 1e-12 * Wt)
+    r = Yn / D
+    out = np.stack([(Xc * one_w + xb * w * Wt) * r, Yn, (Zc * one_w + (1.0 - xb - yb) * w * Wt) * r],
+                   axis=-1)
+    return out.reshape(np.shape(xyz))
 
 
 def bake_blueshift_lut(strength: float, spec: ShaperSpec | None = None) -> np.ndarray:
@@ -426,7 +445,7 @@ def bake_blueshift_lut(strength: float, spec: ShaperSpec | None = None) -> np.nd
     DX, LY, DQ = np.meshgrid(dx, ly, dq, indexing="ij")
     q = np.stack([2.0 ** (DX + LY), 2.0**LY, 2.0 ** (DQ + LY)], axis=-1).reshape(-1, 3)
     xyz = q @ np.linalg.inv(spec.A).T
-    out = _blueshift_xyz(xyz, strength).astype(np.float64)
+    out = _blueshift_xyz(xyz, strength)
     qo = out @ spec.A.T
     Y = qo[:, 1]
     tiny = np.finfo(np.float64).tiny
@@ -439,8 +458,13 @@ def bake_blueshift_lut(strength: float, spec: ShaperSpec | None = None) -> np.nd
         (lY - spec.out_ly[0]) / (spec.out_ly[1] - spec.out_ly[0]),
         (lQ - lY - spec.out_dq[0]) / (spec.out_dq[1] - spec.out_dq[0]),
     ], axis=-1)
-    v = np.clip(np.nan_to_num(v, nan=0.0), 0.0, 1.0)
-    return np.rint(v * 65535.0).astype(np.int32).reshape(n, n, n, 3)
+    v = np.clip(np.nan_to_num(v, nan=0.0), 0.0, 1.0) * 65535.0
+    # Exact ties (an output Y of 1 sits on the axis' midpoint, 32767.5) reach here with float64
+    # noise of ~1e-12 on some machines and not others: anything within 1e-9 of a half is taken as
+    # the tie it is (rounded half to even), so no code value depends on the last bit of a log.
+    lo = np.floor(v)
+    v = np.where(np.abs(v - lo - 0.5) < 1e-9, lo + 0.5, v)
+    return np.rint(v).astype(np.int32).reshape(n, n, n, 3)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -145,6 +145,19 @@ def test_regenerated_config_is_byte_identical_to_the_committed_one(built):
         )
 
 
+def test_baked_code_values_do_not_depend_on_the_last_bits_of_the_arithmetic(monkeypatch):
+    # Another CPU's logarithm may differ from this one's in the last bits: the committed tables
+    # must still rebuild byte for byte. Noise of a few float64 ulps on the stage's result may not
+    # move a single 16-bit code value (exact ties such as Y = 1, code 32767.5, included).
+    spec = ob.shaper_spec()
+    ref = ob.bake_blueshift_lut(1.0, spec)
+    exact = ob._blueshift_xyz
+    for factor in (1.0 + 4e-16, 1.0 - 4e-16):
+        monkeypatch.setattr(ob, "_blueshift_xyz", lambda xyz, s, f=factor: exact(xyz, s) * f)
+        got = ob.bake_blueshift_lut(1.0, spec)
+        assert np.count_nonzero(got != ref) == 0, factor
+
+
 def test_size_is_modest():
     total = sum(p.stat().st_size for p in COMMITTED.rglob("*") if p.is_file())
     assert total < 10.5e6, f"ocio_config is {total / 1e6:.1f} MB"
