@@ -355,7 +355,8 @@ def doctor():
     from .stages import _native
 
     if not _native.available():
-        kern = "not built (no C compiler at install): the stages use OpenCV, about 0.1 s slower at 4K"
+        kern = ("not built (no C compiler at install): the stages use OpenCV, a 4K grade about "
+                "17 % slower")
     elif _native.kernels() is None:
         kern = f"built, turned off by {_native.ENV}=0"
     else:
