@@ -289,7 +289,7 @@ static void low_vfilter_row(const float *const rows[5], Py_ssize_t Q, float *res
 
 static int low_push(const float *E, const float *S, Py_ssize_t n, Py_ssize_t R, const float *lut,
                     Py_ssize_t N, int nl, float scale, const float *lo_pow, int moments,
-                    float *out) {
+                    float *out, int n_head, float *tail) {
     const int nparts = nl + (moments ? 1 : 0), C4 = 4 * nparts;
     const Py_ssize_t n2 = n / 2, r2 = R / 2;
     float *vals = malloc(sizeof(float) * C4 * R);
@@ -315,8 +315,9 @@ static int low_push(const float *E, const float *S, Py_ssize_t n, Py_ssize_t R, 
             rows[a] = dst;
         }
         low_vfilter_row(rows, (Py_ssize_t)C4 * r2, vals);
-        for (int p = 0; p < nparts; p++) {
-            float *o = out + (p * n2 + i) * r2 * 4;
+        for (int p = 0; p < nparts; p++) { /* parts p ≥ n_head go to tail */
+            float *o = p < n_head ? out + (p * n2 + i) * r2 * 4
+                                  : tail + ((p - n_head) * n2 + i) * r2 * 4;
             const float *t = vals + 4 * p;
             for (Py_ssize_t j = 0; j < r2; j++)
                 memcpy(o + 4 * j, t + (Py_ssize_t)C4 * j, 4 * sizeof(float));
@@ -706,17 +707,23 @@ static void up_hrow(const float *restrict c, Py_ssize_t W, Py_ssize_t M, float *
 
 NP_CLONES
 static void up_vrow(const float *restrict a, const float *restrict b, const float *restrict c,
-                    Py_ssize_t Q, int odd, float *restrict out) {
-    if (odd)
+                    Py_ssize_t Q, int odd, int add, float *restrict out) {
+    if (odd && add)
+        for (Py_ssize_t q = 0; q < Q; q++)
+            out[q] += ((b[q] + c[q]) * 4.0f) * (1.0f / 64.0f);
+    else if (odd)
         for (Py_ssize_t q = 0; q < Q; q++)
             out[q] = ((b[q] + c[q]) * 4.0f) * (1.0f / 64.0f);
+    else if (add)
+        for (Py_ssize_t q = 0; q < Q; q++)
+            out[q] += ((a[q] + c[q]) + b[q] * 6.0f) * (1.0f / 64.0f);
     else
         for (Py_ssize_t q = 0; q < Q; q++)
             out[q] = ((a[q] + c[q]) + b[q] * 6.0f) * (1.0f / 64.0f);
 }
 
 static int up_crop(const float *C, Py_ssize_t h2, Py_ssize_t w2, float *out, Py_ssize_t H,
-                   Py_ssize_t W, Py_ssize_t M, Py_ssize_t y0, Py_ssize_t y1) {
+                   Py_ssize_t W, Py_ssize_t M, Py_ssize_t y0, Py_ssize_t y1, int add) {
     const Py_ssize_t Q = 4 * W;
     float *ring = malloc(sizeof(float) * Q * 3);
     Py_ssize_t key[3] = {-1, -1, -1};
@@ -735,7 +742,7 @@ static int up_crop(const float *C, Py_ssize_t h2, Py_ssize_t w2, float *out, Py_
             }
             rows[d + 1] = ring + Q * slot;
         }
-        up_vrow(rows[0], rows[1], rows[2], Q, (int)(v & 1), out + Q * y);
+        up_vrow(rows[0], rows[1], rows[2], Q, (int)(v & 1), add, out + Q * y);
     }
     free(ring);
     return 0;
@@ -998,12 +1005,12 @@ fail_src:
 }
 
 static PyObject *py_low_push(PyObject *self, PyObject *args) {
-    PyObject *E_o, *S_o, *lut_o, *out_o, *lo_o;
+    PyObject *E_o, *S_o, *lut_o, *out_o, *lo_o, *tail_o = Py_None;
     Py_ssize_t n, R, N;
-    int nl;
+    int nl, n_head = -1;
     float scale;
-    if (!PyArg_ParseTuple(args, "OOnnOnifOO:low_push", &E_o, &S_o, &n, &R, &lut_o, &N, &nl, &scale,
-                          &lo_o, &out_o))
+    if (!PyArg_ParseTuple(args, "OOnnOnifOO|Oi:low_push", &E_o, &S_o, &n, &R, &lut_o, &N, &nl,
+                          &scale, &lo_o, &out_o, &tail_o, &n_head))
         return NULL;
     if (n < 2 || R < 2 || n % 2 || R % 2 || N < 1 || nl < 1) {
         PyErr_SetString(PyExc_ValueError, "low_push: n and R must be even and ≥ 2, N and nl ≥ 1");
@@ -1015,21 +1022,35 @@ static PyObject *py_low_push(PyObject *self, PyObject *args) {
         if (!PyArg_ParseTuple(lo_o, "ffff", &lo_pow[0], &lo_pow[1], &lo_pow[2], &lo_pow[3]))
             return NULL;
     }
-    const Py_ssize_t nparts = nl + moments;
-    Py_buffer E, S, lut, out;
+    const Py_ssize_t nparts = nl + moments, part = (n / 2) * (R / 2) * 4;
+    const int split = tail_o != Py_None;
+    if (!split)
+        n_head = (int)nparts;
+    else if (n_head < 0 || n_head > nparts) {
+        PyErr_SetString(PyExc_ValueError, "low_push: n_head must be in [0, number of parts]");
+        return NULL;
+    }
+    Py_buffer E, S, lut, out, tail;
     if (get_floats(E_o, &E, 0, 4 * n * R, "low_push E") < 0)
         return NULL;
     if (get_floats(S_o, &S, 0, n * R, "low_push S") < 0)
         goto fail_E;
     if (get_floats(lut_o, &lut, 0, (Py_ssize_t)nl * N, "low_push lut") < 0)
         goto fail_S;
-    if (get_floats(out_o, &out, 1, nparts * (n / 2) * (R / 2) * 4, "low_push out") < 0)
+    if (get_floats(out_o, &out, 1, n_head * part, "low_push out") < 0)
         goto fail_lut;
+    if (split && get_floats(tail_o, &tail, 1, (nparts - n_head) * part, "low_push tail") < 0) {
+        PyBuffer_Release(&out);
+        goto fail_lut;
+    }
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = low_push((const float *)E.buf, (const float *)S.buf, n, R, (const float *)lut.buf, N, nl,
-                  scale, lo_pow, moments, (float *)out.buf);
+                  scale, lo_pow, moments, (float *)out.buf, n_head,
+                  split ? (float *)tail.buf : NULL);
     Py_END_ALLOW_THREADS
+    if (split)
+        PyBuffer_Release(&tail);
     PyBuffer_Release(&out);
     PyBuffer_Release(&lut);
     PyBuffer_Release(&S);
@@ -1268,7 +1289,9 @@ fail_E:
 static PyObject *py_up_crop(PyObject *self, PyObject *args) {
     PyObject *C_o, *out_o;
     Py_ssize_t h2, w2, H, W, M, y0, y1;
-    if (!PyArg_ParseTuple(args, "OnnOnnnnn:up_crop", &C_o, &h2, &w2, &out_o, &H, &W, &M, &y0, &y1))
+    int add = 0;
+    if (!PyArg_ParseTuple(args, "OnnOnnnnn|p:up_crop", &C_o, &h2, &w2, &out_o, &H, &W, &M, &y0, &y1,
+                          &add))
         return NULL;
     /* the crop's canvas rows/columns [M, M + H) need C rows (M − 1)/2 − 1 … (M + H)/2 + 1 */
     if (H < 1 || W < 1 || M < 2 || y0 < 0 || y1 > H || y0 > y1 || (M + H) / 2 + 1 >= h2 ||
@@ -1285,7 +1308,7 @@ static PyObject *py_up_crop(PyObject *self, PyObject *args) {
     }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = up_crop((const float *)C.buf, h2, w2, (float *)out.buf, H, W, M, y0, y1);
+    rc = up_crop((const float *)C.buf, h2, w2, (float *)out.buf, H, W, M, y0, y1, add);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&out);
     PyBuffer_Release(&C);
@@ -1375,10 +1398,11 @@ static PyMethodDef methods[] = {
      "of src (H, W, 4) into P and of its |Y|-weighted moments of max(S² inv_vtop, lo) into mom, "
      "output rows [i0, i1) (see detail.py, _dense_push)."},
     {"low_push", py_low_push, METH_VARARGS,
-     "low_push(E, S, n, R, lut, N, nl, scale, lo_pow, out): the parts pyrDown(E · w_c), c < nl, "
-     "w_c = lut[round(S · scale)][c] (lut: (N, nl)), and with lo_pow = (1, lo, lo², lo³) (else None) the moments "
-     "pyrDown((|Y| + 1e-30) · w_{nl−1} · lo^m), into out (nl [+1], n/2, R/2, 4) (detail.py, "
-     "_low_block)."},
+     "low_push(E, S, n, R, lut, N, nl, scale, lo_pow, out[, tail, n_head]): the parts "
+     "pyrDown(E · w_c), c < nl, w_c = lut[round(S · scale)][c] (lut: (N, nl)), and with lo_pow = "
+     "(1, lo, lo², lo³) (else None) the moments pyrDown((|Y| + 1e-30) · w_{nl−1} · lo^m), into out "
+     "(nl [+1], n/2, R/2, 4), or the first n_head parts into out and the others into tail "
+     "(detail.py, _low_block)."},
     {"sigma_rows", py_sigma_rows, METH_VARARGS,
      "sigma_rows(src, H, W, kernel9, floor, alpha, sigma0, g_strong, sa, sb, sigma, not_edge, y0, "
      "y1): rows [y0, y1) of the σ map of src (H, W, 4) and of not_edge (uint8, or None); returns "
@@ -1403,8 +1427,9 @@ static PyMethodDef methods[] = {
      "for j = F−1 … 1 (lut (N, F), nearest sample; kern (F, K) centred kernels of radii (F,) "
      "int32; zero beyond the batch) into out (detail.py, _fine_chain)."},
     {"up_crop", py_up_crop, METH_VARARGS,
-     "up_crop(C, h2, w2, out, H, W, M, y0, y1): rows [y0, y1) of out (H, W, 4) = cv2.pyrUp(C) "
-     "cropped at canvas offset (M, M); C: (h2, w2, 4) (detail.py, the end of _fast_scatter)."},
+     "up_crop(C, h2, w2, out, H, W, M, y0, y1[, add]): rows [y0, y1) of out (H, W, 4) = (or, "
+     "with add, +=) cv2.pyrUp(C) cropped at canvas offset (M, M); C: (h2, w2, 4) (detail.py, the "
+     "end of _fast_scatter)."},
     {"compose", py_compose, METH_VARARGS,
      "compose(img, h, w, low, hl, wl, strength, K, r, reflect, dst, y0, y1[, dst_row0]): rows "
      "[y0, y1) of strength · bilinear ×2 of low + img correlated with the (2r+1)² kernel K "

@@ -1133,6 +1133,10 @@ class _TileSum:
         return self.add_into(out)
 
 
+#: A spare array of the pool is split when a request leaves at least this many floats (4 MB) of it.
+_POOL_SPLIT_FLOATS = 1 << 20
+
+
 class _Pool:
     """Spare float32 arrays of one call, reused for any shape that fits (a half-resolution array
     serves as a quarter-resolution one): fresh memory costs as much as the arithmetic at 4K."""
@@ -1152,7 +1156,13 @@ class _Pool:
         if not fits:
             return np.empty(shape, np.float32)
         i = min(fits, key=lambda k: self._free[k].size)  # the smallest that fits
-        return self._free.pop(i).reshape(-1)[:n].reshape(shape)
+        a = self._free.pop(i).reshape(-1)
+        if a.size - n >= _POOL_SPLIT_FLOATS:
+            # Split: the rest stays free as an array of its own (an array over a memoryview of
+            # the block, so that handing back either part returns that part, not the block).
+            self._free.append(np.frombuffer(a.data[n:], np.float32))
+            return np.frombuffer(a.data[:n], np.float32).reshape(shape)
+        return a[:n].reshape(shape)
 
     def give(self, *arrays) -> None:
         """Hand arrays back (the caller does not use them any more)."""
@@ -1212,6 +1222,9 @@ def _coarse(plan, r, exact, P, mom, ws, pool: _Pool):
             else:
                 cv2.add(acc, X, dst=acc)
                 pool.give(X)
+            # (the levels' tile blocks share their batches' arrays: the last reference to them
+            # goes here, not after the coarser resolutions below)
+            del X
             continue
         c = atom_here.index(j)
         first = acc is None
@@ -1347,11 +1360,15 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
                 lo_pow = (1.0, lo, lo**2, lo**3) if atoms else None
 
                 def low(Eb, Sb):
+                    # The exact levels' parts are kept (new memory); the atoms' parts, added to
+                    # P and mom at once, go to scratch that the next batch reuses.
                     n, R = Sb.shape
-                    out = np.empty((len(low_rows) + atoms, n // 2, R // 2, 4), np.float32)
+                    part = (n // 2, R // 2, 4)
+                    out = np.empty((n_exact,) + part, np.float32)
+                    tail = ws.get("low_tail", (len(low_rows) + atoms - n_exact,) + part)
                     kern.low_push(Eb, Sb, n, R, lut, lut.shape[0], lut.shape[1], scale, lo_pow,
-                                  out)
-                    return list(out)
+                                  out, tail, n_exact)
+                    return list(out) + list(tail)
             else:
                 luts = _luts_replicated(low_rows)
 
@@ -1396,15 +1413,27 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
             rows[j, :kk.size] = kk.ravel()
             radii[j] = kk.size // 2
 
+    # The batches' results share one block of memory: once they are added to the result, it
+    # serves the coarse levels' scratch (separate arrays, interleaved in the heap with the pushes'
+    # blocks, could not be reused for a frame-sized array: 60 MB more fresh memory at 4K).
+    shapes = [(len(batch) * R[0], R[1], 4) for R, batch in batches]
+    ends = np.cumsum([math.prod(sh) for sh in shapes], dtype=np.int64)
+    arena = np.empty(int(ends[-1]) if batches else 0, np.float32)
+
+    def result(k):
+        start = int(ends[k - 1]) if k else 0
+        return arena[start:int(ends[k])].reshape(shapes[k])
+
     def fine(k, ws):
         R, batch = batches[k]
         Eb, Sb = _atlas_fill(src, S, M, R, batch, plan.halo, ws)
+        res = result(k)
         if native is not None:
-            res = np.empty(Eb.shape, np.float32)
             native.fine_chain(Eb, Sb, Sb.shape[0], Sb.shape[1], fine_lut, fine_lut.shape[0], F,
                               scale, rows, K, radii, res)
-            return res
-        return _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels).copy()  # (its buffers: ws's)
+        else:
+            np.copyto(res, _fine_chain(Eb, Sb, ws, luts, scale, plan, kernels))  # (ws's buffers)
+        return res
 
     results = {}  # the batches' results by batch
 
@@ -1421,30 +1450,32 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
         exact, P, mom = other.result()
     if len(results) != len(batches):  # every batch computed once
         raise AssertionError(f"detail: {len(results)} of {len(batches)} full-resolution batches")
+    # src has now been read in full (pushes and batches are done): out, which may be src, takes
+    # the full-resolution levels, batch by batch, then the coarse result is added.
     if out is None:
         out = np.empty((H, W, 4), np.float32)
-    if coarse:
-        C1 = _coarse(plan, 1, exact, P, mom, ws, _Pool())
-    if coarse and native is not None and M >= 2 and (M + H) // 2 + 1 < h2 and (M + W) // 2 + 1 < w2:
-        # brought up, cropped and written in one compiled pass on two threads (cv2.pyrUp runs on
-        # one core: 0.035 s, and the copy out of it 0.018 s, at 4K; this: 0.017 s)
-        _native.on_two_threads(lambda y0, y1: native.up_crop(C1, h2, w2, out, H, W, M, y0, y1), H)
-        del C1
-    elif coarse:
-        for y0, y1, _, _ in _strips(H, W, 0):  # out = the coarse result, brought up and cropped
+    _native.on_two_threads(lambda y0, y1: out[y0:y1].fill(0.0), H)
+    for k in range(len(batches)):
+        R, batch = batches[k]
+        for i, (y0, x0) in _atlas_origins(batch, plan.halo):
+            _add_block(out, results[k], i, R, y0 - M, x0 - M)
+    results.clear()
+    if not coarse:
+        return out
+    C1 = _coarse(plan, 1, exact, P, mom, ws, _Pool([arena]))
+    del arena
+    if native is not None and M >= 2 and (M + H) // 2 + 1 < h2 and (M + W) // 2 + 1 < w2:
+        # brought up, cropped and added in one compiled pass on two threads (cv2.pyrUp runs on
+        # one core: 0.035 s, and the add of its crop 0.018 s, at 4K; this: 0.017 s)
+        _native.on_two_threads(
+            lambda y0, y1: native.up_crop(C1, h2, w2, out, H, W, M, y0, y1, True), H)
+    else:
+        for y0, y1, _, _ in _strips(H, W, 0):  # out += the coarse result, brought up and cropped
             cs, ce = max(0, (y0 + M) // 2 - 2), min(h2, (y1 + M + 1) // 2 + 2)
             up = ws.get("strip_e", (2 * (ce - cs), 2 * w2, 4))
             cv2.pyrUp(C1[cs:ce], dst=up, dstsize=(2 * w2, 2 * (ce - cs)))
             r = y0 + M - 2 * cs
-            np.copyto(out[y0:y1], up[r:r + y1 - y0, M:M + W])
-        del C1
-    else:
-        out.fill(0.0)
-    for k in range(len(batches)):  # += the full-resolution levels, batch by batch
-        acc = results.pop(k)
-        R, batch = batches[k]
-        for i, (y0, x0) in _atlas_origins(batch, plan.halo):
-            _add_block(out, acc, i, R, y0 - M, x0 - M)
+            cv2.add(out[y0:y1], up[r:r + y1 - y0, M:M + W], dst=out[y0:y1])
     return out
 
 

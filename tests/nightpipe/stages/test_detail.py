@@ -487,3 +487,23 @@ def test_out_may_be_the_input(method):
     np.testing.assert_array_equal(dst, flat)
     with pytest.raises(ValueError, match="out must be"):
         D.detail(img, method=method, fov_deg=6.0, out=np.empty((150, 230, 4), np.float64))
+
+
+def test_scratch_memory_of_an_in_place_blur_stays_bounded(kernel_path):
+    # The blur's scratch at its peak (numpy's allocations, traced), in frames of the input, on the
+    # edge-dense test chart at 1920 px in place. Measured: 3.68 frames with the compiled kernels
+    # (4.41 before the pushes' parts, the batches' results and the levels' tile blocks were freed
+    # as soon as used), 5.13 with the OpenCV formulation.
+    import tracemalloc
+
+    from nightpipe.demo import night_test_chart
+
+    img, meta = night_test_chart(1920)
+    tracemalloc.start()
+    try:
+        D.detail(img, fov_deg=meta["fov_deg"], out=img)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    limit = 4.0 if kernel_path == "native" else 5.5
+    assert peak / img.nbytes <= limit, peak / img.nbytes

@@ -202,6 +202,34 @@ def test_up_crop_matches_cv2_pyrup(H, W, M):
     np.testing.assert_allclose(got, want, rtol=0, atol=3e-7)
     with pytest.raises(ValueError, match="inside the canvas"):
         _kernels.up_crop(C, h2, w2, got, H, W, 1, 0, H)  # the crop would touch the canvas edge
+    # add=True: out += the same values, one float32 add per value (bit for bit)
+    base = rng.uniform(-1, 1, (H, W, 4)).astype(np.float32)
+    summed = base.copy()
+    _kernels.up_crop(C, h2, w2, summed, H, W, M, 0, H, True)
+    np.testing.assert_array_equal(summed, base + got)
+
+
+def test_low_push_writes_its_last_parts_to_a_second_buffer_bit_for_bit():
+    from nightpipe import _kernels
+
+    rng = np.random.default_rng(12)
+    n, R, N, nl = 24, 36, 65, 4
+    E = (10.0 ** rng.uniform(-4, 1, (n, R, 4))).astype(np.float32)
+    S = rng.uniform(0, 3, (n, R)).astype(np.float32)
+    lut = rng.uniform(0, 1, (N, nl)).astype(np.float32)
+    lo = 0.3
+    whole = np.full((nl + 1, n // 2, R // 2, 4), np.nan, np.float32)
+    _kernels.low_push(E, S, n, R, lut, N, nl, 20.0, (1.0, lo, lo**2, lo**3), whole)
+    assert np.isfinite(whole).all()
+    for n_head in (0, 3, 5):
+        head = np.full((n_head, n // 2, R // 2, 4), np.nan, np.float32)
+        tail = np.full((nl + 1 - n_head, n // 2, R // 2, 4), np.nan, np.float32)
+        _kernels.low_push(E, S, n, R, lut, N, nl, 20.0, (1.0, lo, lo**2, lo**3), head, tail, n_head)
+        np.testing.assert_array_equal(np.concatenate([head, tail]), whole)
+    with pytest.raises(ValueError, match="n_head"):
+        _kernels.low_push(E, S, n, R, lut, N, nl, 20.0, None, whole, whole[1:], 6)
+    with pytest.raises(ValueError, match="tail"):  # too small for the parts after n_head
+        _kernels.low_push(E, S, n, R, lut, N, nl, 20.0, None, whole[:1], whole[:1], 1)
 
 
 @pytest.mark.parametrize("border", ["reflect", "zero"])
