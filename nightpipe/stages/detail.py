@@ -1389,8 +1389,9 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
     # Then the low pixels' pushes run in a second thread while the full-resolution levels' batches
     # run here; when the pushes are done the second thread takes batches too (cv2 and the kernels
     # release the GIL; each thread has its own scratch). The pushes share no output with the
-    # full-resolution side; the batches' results are kept and added to the result at the end, in
-    # batch order, whichever thread computed them (the result does not depend on the timing).
+    # full-resolution side; the batches' results are kept and added to the result once both
+    # threads are done, in batch order, whichever thread computed them (the result does not
+    # depend on the timing), and the coarse result after them.
     # Nothing is written before src has been read in full, so ``out`` may be src itself.
     kernels = {1: _gaussian_kernel(lv[1])}
     kernels.update({j: _gaussian_kernel(math.sqrt(v[j] - v[j - 1])) for j in range(2, F)})
@@ -1466,7 +1467,7 @@ def _fast_scatter(src: np.ndarray, S: np.ndarray, plan: _Plan, ws: _Workspace,
     del arena
     if native is not None and M >= 2 and (M + H) // 2 + 1 < h2 and (M + W) // 2 + 1 < w2:
         # brought up, cropped and added in one compiled pass on two threads (cv2.pyrUp runs on
-        # one core: 0.035 s, and the add of its crop 0.018 s, at 4K; this: 0.017 s)
+        # one core: 0.035 s at 4K before its crop is even copied out; this: 0.013-0.014 s)
         _native.on_two_threads(
             lambda y0, y1: native.up_crop(C1, h2, w2, out, H, W, M, y0, y1, True), H)
     else:
