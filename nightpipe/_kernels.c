@@ -453,9 +453,16 @@ static inline float ln_positive(float y) {
     return np_ln(sub ? y * 16777216.0f : y) - (sub ? 16.6355323f : 0.0f); /* 24 ln 2 */
 }
 
+/* Σ ln y over the positive finite y = Y[i·stride] (count: how many), or, with inv_delta > 0,
+ * Σ ln(1 + max(y, 0) · inv_delta) over the y that are neither NaN nor +inf (count: how many; a
+ * black pixel adds exactly 0: the glare's log-average with its offset δ = 1/inv_delta, glare.py
+ * adaptation_luminance). Beyond y = 1e30, 1 + y · inv_delta is y · inv_delta to float32
+ * precision and is taken as such (its product could overflow). */
 NP_CLONES
-static void log_sum(const float *restrict Y, Py_ssize_t n, Py_ssize_t stride, double *sum,
-                    Py_ssize_t *count) {
+static void log_sum(const float *restrict Y, Py_ssize_t n, Py_ssize_t stride, float inv_delta,
+                    double *sum, Py_ssize_t *count) {
+    const int offset_mode = inv_delta > 0.0f;
+    const float ln_inv_delta = offset_mode ? ln_positive(inv_delta) : 0.0f;
     double total = 0.0;
     Py_ssize_t good = 0;
     for (Py_ssize_t c0 = 0; c0 < n; c0 += 256) {
@@ -463,18 +470,35 @@ static void log_sum(const float *restrict Y, Py_ssize_t n, Py_ssize_t stride, do
         float lane[16] = {0};
         int cnt[16] = {0};
         Py_ssize_t i = c0;
-        for (; i + 16 <= c1; i += 16) {
-            for (int j = 0; j < 16; j++) {
-                const float y = Y[(i + j) * stride];
-                const int ok = y > 0.0f && y <= 3.40282347e38f;
-                lane[j] += ok ? ln_positive(ok ? y : 1.0f) : 0.0f;
-                cnt[j] += ok;
+        if (offset_mode) {
+            for (; i + 16 <= c1; i += 16) {
+                for (int j = 0; j < 16; j++) {
+                    const float y = Y[(i + j) * stride];
+                    const int ok = y <= 3.40282347e38f; /* not NaN, not +inf */
+                    const int big = y > 1e30f;
+                    const float v = big ? y : 1.0f + (y > 0.0f ? y : 0.0f) * inv_delta;
+                    const float l = ln_positive(ok ? v : 1.0f) + (big ? ln_inv_delta : 0.0f);
+                    lane[j] += ok ? l : 0.0f;
+                    cnt[j] += ok;
+                }
+            }
+        } else {
+            for (; i + 16 <= c1; i += 16) {
+                for (int j = 0; j < 16; j++) {
+                    const float y = Y[(i + j) * stride];
+                    const int ok = y > 0.0f && y <= 3.40282347e38f;
+                    lane[j] += ok ? ln_positive(ok ? y : 1.0f) : 0.0f;
+                    cnt[j] += ok;
+                }
             }
         }
         for (; i < c1; i++) {
             const float y = Y[i * stride];
-            const int ok = y > 0.0f && y <= 3.40282347e38f;
-            lane[0] += ok ? ln_positive(ok ? y : 1.0f) : 0.0f;
+            const int ok = offset_mode ? y <= 3.40282347e38f : (y > 0.0f && y <= 3.40282347e38f);
+            const int big = offset_mode && y > 1e30f;
+            const float v = offset_mode && !big ? 1.0f + (y > 0.0f ? y : 0.0f) * inv_delta : y;
+            const float l = ln_positive(ok ? v : 1.0f) + (big ? ln_inv_delta : 0.0f);
+            lane[0] += ok ? l : 0.0f;
             cnt[0] += ok;
         }
         double part = 0.0;
@@ -1115,8 +1139,13 @@ fail_src:
 static PyObject *py_log_sum(PyObject *self, PyObject *args) {
     PyObject *src_o;
     Py_ssize_t offset, n, stride;
-    if (!PyArg_ParseTuple(args, "Onnn:log_sum", &src_o, &offset, &n, &stride))
+    float delta = 0.0f;
+    if (!PyArg_ParseTuple(args, "Onnn|f:log_sum", &src_o, &offset, &n, &stride, &delta))
         return NULL;
+    if (!(delta >= 0.0f) || (delta > 0.0f && !(1.0f / delta > 0.0f && 1.0f / delta < INFINITY))) {
+        PyErr_SetString(PyExc_ValueError, "log_sum: delta must be 0 or a positive normal float");
+        return NULL;
+    }
     if (offset < 0 || n < 0 || stride < 1) {
         PyErr_SetString(PyExc_ValueError, "log_sum: bad offset, count or stride");
         return NULL;
@@ -1127,7 +1156,8 @@ static PyObject *py_log_sum(PyObject *self, PyObject *args) {
     double sum;
     Py_ssize_t count;
     Py_BEGIN_ALLOW_THREADS
-    log_sum((const float *)src.buf + offset, n, stride, &sum, &count);
+    log_sum((const float *)src.buf + offset, n, stride, delta > 0.0f ? 1.0f / delta : 0.0f, &sum,
+            &count);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&src);
     return Py_BuildValue("dn", sum, count);
@@ -1408,8 +1438,10 @@ static PyMethodDef methods[] = {
      "y1): rows [y0, y1) of the σ map of src (H, W, 4) and of not_edge (uint8, or None); returns "
      "the smallest ln-luminance there (detail.py, _sigma_map)."},
     {"log_sum", py_log_sum, METH_VARARGS,
-     "log_sum(src, offset, n, stride) -> (Σ ln y, count) over the positive finite values "
-     "y = src[offset + i·stride], i < n (ward.py, the log-average)."},
+     "log_sum(src, offset, n, stride[, delta]) -> (Σ ln y, count) over the positive finite values "
+     "y = src[offset + i·stride], i < n (ward.py, the log-average); with delta > 0, "
+     "(Σ ln(1 + max(y, 0)/delta), count) over the values that are neither NaN nor +inf (glare.py, "
+     "adaptation_luminance)."},
     {"atom_energies", py_atom_energies, METH_VARARGS,
      "atom_energies(P, mom, npx, lo, lut, N, nl, out, i0, i1): out[c] = P · f_c for pixels "
      "[i0, i1) of npx, f_c the two-atom quadrature's share of level c (lut: (N, nl), linear "
