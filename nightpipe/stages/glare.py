@@ -244,6 +244,50 @@ def spencer_weights(psf="photopic", L_wa_cd_m2=None) -> tuple[float, float, floa
     return w
 
 
+#: ``psf="auto"`` in the stage: the photopic weight s is located between the nodes s = k / N of
+#: this grid, and the kernel is interpolated linearly between the two nodes' kernels (each node's
+#: weights from :func:`spencer_weights`), so that every adaptation level reuses cached kernels.
+AUTO_PSF_NODES = 32
+
+
+class _Blend(tuple):
+    """Weights of a kernel interpolated between two nodes: (w_a, w_b, beta), kernel =
+    (1 − beta) K(w_a) + beta K(w_b)."""
+
+    __slots__ = ()
+
+
+def _weights_of(key, w) -> tuple:
+    """``key`` (ppd, weights, stellation, radius, seed) with its weights replaced by ``w``."""
+    return (key[0], w) + tuple(key[2:])
+
+
+def _auto_weights(L_wa_cd_m2: float):
+    """The stage's ``psf="auto"`` weights for an adaptation luminance: a node's weights when s
+    falls on a node (below 0.01 and above 3.98 cd/m²: the scotopic and photopic filters), else
+    the _Blend of the two nodes around s (s = mesopic_weight_Jensen2001(L_wa))."""
+    spencer_weights("auto", L_wa_cd_m2)  # validates L_wa
+    s = float(mesopic_weight_Jensen2001(float(L_wa_cd_m2)))
+    x = s * AUTO_PSF_NODES
+    k = min(int(math.floor(x)), AUTO_PSF_NODES - 1)
+    beta = x - k
+    node = _node_weights(k)
+    if beta == 0.0:
+        return node
+    if beta == 1.0:
+        return _node_weights(k + 1)
+    return _Blend((node, _node_weights(k + 1), beta))
+
+
+def _node_weights(k: int) -> tuple:
+    """spencer_weights at the k-th node of the auto grid (s = k / AUTO_PSF_NODES)."""
+    s = k / AUTO_PSF_NODES
+    lo, hi, t = (("scotopic", "mesopic", s / 0.5) if s <= 0.5
+                 else ("mesopic", "photopic", (s - 0.5) / 0.5))
+    a, b = SPENCER1995_WEIGHTS[lo], SPENCER1995_WEIGHTS[hi]
+    return tuple(float((1.0 - t) * x + t * y) for x, y in zip(a, b))
+
+
 def _f0(theta_deg):
     return F0_PEAK * np.exp(-((theta_deg / F0_WIDTH_DEG) ** 2))
 
@@ -556,6 +600,19 @@ def _kernel_cached(ppd, weights, stellation, kernel_radius_deg, seed):
     return out
 
 
+def _kernel(key) -> np.ndarray:
+    """The full-resolution kernel of ``key``: cached, or interpolated between two nodes' (_Blend
+    weights), read-only."""
+    w = key[1]
+    if not isinstance(w, _Blend):
+        return _kernel_cached(*key)
+    wa, wb, beta = w
+    ka, kb = _kernel_cached(*_weights_of(key, wa)), _kernel_cached(*_weights_of(key, wb))
+    out = ((1.0 - beta) * ka.astype(np.float64) + beta * kb.astype(np.float64)).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
 def _validate_common(stellation, kernel_radius_deg, seed):
     if not (isinstance(stellation, (int, float, np.floating)) and 0.0 <= stellation <= 1.0):
         raise ValueError(f"glare: stellation must be in [0, 1], got {stellation!r}")
@@ -583,7 +640,9 @@ def glare_kernel(
     pixels_per_degree : float
         Image scale (see ``nightpipe.stages._common.pixels_per_degree``).
     psf : {"photopic", "mesopic", "scotopic", "auto"} or 4 weights
-        Spencer et al. 1995 filter (see :func:`spencer_weights`; ``"auto"`` needs ``L_wa_cd_m2``).
+        Spencer et al. 1995 filter (see :func:`spencer_weights`; ``"auto"`` needs ``L_wa_cd_m2``
+        and gives the stage's kernel, interpolated between two nodes: see
+        :func:`glare_Spencer1995`).
     stellation : float
         0..1: strength of the diffraction flare lines (0 = Spencer's radially symmetric PSF).
     kernel_radius_deg : float
@@ -604,8 +663,17 @@ def glare_kernel(
     if not (math.isfinite(ppd) and 0.0 < ppd <= 1e4):
         raise ValueError(f"glare: pixels_per_degree must be in (0, 1e4], got {pixels_per_degree!r}")
     _validate_common(stellation, kernel_radius_deg, seed)
-    weights = spencer_weights(psf, L_wa_cd_m2)
-    return _kernel_cached(ppd, weights, float(stellation), float(kernel_radius_deg), int(seed))
+    weights = _stage_weights(psf, L_wa_cd_m2)
+    return _kernel((ppd, weights, float(stellation), float(kernel_radius_deg), int(seed)))
+
+
+def _stage_weights(psf, L_wa_cd_m2):
+    """The weights the stage uses: spencer_weights, except for ``psf="auto"``: _auto_weights."""
+    if isinstance(psf, str) and psf == "auto":
+        if L_wa_cd_m2 is None:
+            raise ValueError("glare: psf='auto' needs the adaptation luminance L_wa_cd_m2")
+        return _auto_weights(L_wa_cd_m2)
+    return spencer_weights(psf, L_wa_cd_m2)
 
 
 # --------------------------------------------------------------------------------------------
@@ -903,6 +971,45 @@ def _split_cached(key):
     return split
 
 
+def _split(key):
+    """_split_cached(key), or for _Blend weights the interpolation of the two nodes'
+    decompositions (the same structure: the multiscale result is linear in its parts)."""
+    w = key[1]
+    if not isinstance(w, _Blend):
+        return _split_cached(key)
+    wa, wb, beta = w
+    ca, la, ra = _split_cached(_weights_of(key, wa))
+    cb, lb, rb = _split_cached(_weights_of(key, wb))
+
+    def mix(a, b):
+        return ((1.0 - beta) * a.astype(np.float64) + beta * b.astype(np.float64)).astype(np.float32)
+
+    if [f for f, _ in la] != [f for f, _ in lb]:
+        raise AssertionError("glare: the two nodes' decompositions differ in structure")
+    return mix(ca, cb), [(f, mix(a, b)) for (f, a), (_, b) in zip(la, lb)], mix(ra, rb)
+
+
+def _spectra(key, level: int, shape) -> np.ndarray:
+    """_spectra_cached, or for _Blend weights the interpolation of the two nodes' spectra (the
+    spectrum is linear in the kernel), computed on two threads and not stored."""
+    w = key[1]
+    if not isinstance(w, _Blend):
+        return _spectra_cached(key, level, shape)
+    wa, wb, beta = w
+    sa = _spectra_cached(_weights_of(key, wa), level, shape)
+    sb = _spectra_cached(_weights_of(key, wb), level, shape)
+    out = np.empty(sa.shape, np.float32)
+
+    def one(c):
+        cv2.addWeighted(sa[c], 1.0 - beta, sb[c], beta, 0.0, dst=out[c])
+
+    import concurrent.futures
+
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        list(pool.map(one, range(sa.shape[0])))
+    return out
+
+
 #: Kernel spectra kept in the disk cache (the newest; each 4K frame size takes about 60 MB).
 _MAX_SPECTRA_FILES = 8
 
@@ -953,7 +1060,7 @@ def _save_spectra(path: Path | None, spectra: np.ndarray) -> None:
         pass
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=4)  # two levels of two nodes (psf="auto" between nodes)
 def _spectra_cached(key, level: int, shape):
     """The four channels' kernel spectra of a far level on the DFT grid ``shape``, stacked
     (4, shape[0], shape[1]) float32 in cv2's CCS packing: from memory, else from the disk cache
@@ -1173,7 +1280,7 @@ def _compose(dst: np.ndarray, img: np.ndarray, low: np.ndarray, strength, kern: 
 
 
 def _glare_multiscale(src, key, border, strength, out=None):
-    core, levels, corr = _split_cached(key)
+    core, levels, corr = _split(key)
     h, w = src.shape[:2]
     fmax = levels[-1][0]
     hp, wp = -(-h // fmax) * fmax, -(-w // fmax) * fmax
@@ -1204,7 +1311,7 @@ def _glare_multiscale(src, key, border, strength, out=None):
         rho = kern.shape[0] // 2
         hh, ww = img.shape[:2]
         shape = _fft_shape(hh, ww, rho)
-        spectra = _spectra_cached(key, li, shape)
+        spectra = _spectra(key, li, shape)
         conv = _convolve_channels(img, spectra, rho, shape, border)
         if acc is not None:
             conv += acc
@@ -1279,7 +1386,10 @@ def glare_Spencer1995(
         image centre, which sizes the PSF.
     psf : {"auto", "photopic", "mesopic", "scotopic"} or 4 weights
         Spencer et al. 1995 filter; ``"auto"`` blends them from the adaptation luminance (see
-        :func:`spencer_weights`).
+        :func:`spencer_weights`): the kernel is interpolated linearly between the kernels of the
+        two nodes around the photopic weight s on a grid of ``AUTO_PSF_NODES`` + 1 nodes (s = k /
+        32), so that frames of any adaptation reuse cached kernels (a new kernel costs 0.25 s
+        and 50 MB of disk cache at 4K); at a node it is that node's kernel.
     stellation : float
         0..1: strength of the diffraction flare lines; 0 = Spencer's radially symmetric PSF.
     strength : float
@@ -1338,7 +1448,7 @@ def glare_Spencer1995(
     ppd = pixels_per_degree(w, fov_deg)
     if isinstance(psf, str) and psf == "auto" and L_wa_cd_m2 is None:
         L_wa_cd_m2 = adaptation_luminance(src)
-    weights = spencer_weights(psf, L_wa_cd_m2)
+    weights = _stage_weights(psf, L_wa_cd_m2)
     if strength == 0.0:
         if not np.all(np.isfinite(src)):
             raise ValueError("glare: the input has non-finite values (NaN or inf)")
@@ -1351,7 +1461,7 @@ def glare_Spencer1995(
     if method == "direct":
         if not np.all(np.isfinite(src)):
             raise ValueError("glare: the input has non-finite values (NaN or inf)")
-        res = _glare_direct(src, _kernel_cached(*key), cvb)
+        res = _glare_direct(src, _kernel(key), cvb)
         if strength != 1.0:
             res = np.float32(strength) * res + np.float32(1.0 - strength) * src
         res = res.astype(np.float32, copy=False)

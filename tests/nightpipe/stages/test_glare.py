@@ -111,11 +111,68 @@ def test_auto_psf_mesopic_blend_and_override():
     L = adaptation_luminance(img)
     assert 0.1 < L < 0.101
     auto = glare(img, fov_deg=fov)
-    np.testing.assert_array_equal(auto, glare(img, fov_deg=fov, psf=spencer_weights("auto", L)))
+    # Between two nodes of the auto grid the kernel is interpolated: the result is the same
+    # interpolation of the two nodes' results (the stage is linear in its kernel) ...
+    from nightpipe.stages import glare as G
+
+    w = G._auto_weights(L)
+    assert isinstance(w, G._Blend)
+    wa, wb, beta = w
+    assert 0.0 < beta < 1.0
+    mixed = ((1.0 - beta) * glare(img, fov_deg=fov, psf=wa).astype(np.float64)
+             + beta * glare(img, fov_deg=fov, psf=wb).astype(np.float64))
+    np.testing.assert_allclose(auto, mixed, rtol=1e-6, atol=1e-7)
+    # ... and close to the result with the exactly blended weights (measured: 2.5e-6 relative)
+    np.testing.assert_allclose(auto, glare(img, fov_deg=fov, psf=spencer_weights("auto", L)),
+                               rtol=2e-5)
     # An explicit adaptation luminance overrides the image's.
     np.testing.assert_array_equal(
         glare(img, fov_deg=fov, L_wa_cd_m2=1e-3), glare(img, fov_deg=fov, psf="scotopic")
     )
+
+
+def test_auto_psf_between_two_nodes_reuses_their_kernels(monkeypatch, tmp_path):
+    # Frames whose adaptation differs slightly (a mesopic shot: L_wa varies with its content) build
+    # no new kernel: the two nodes' decompositions are made once, and every L_wa between them
+    # reuses them (before, each L_wa made and stored a kernel of its own: 0.25 s and 50 MB of
+    # disk cache per 4K frame).
+    from nightpipe.stages import glare as G
+
+    monkeypatch.setenv("NIGHTPIPE_CACHE", str(tmp_path / "cache"))
+    for f in (G._split_cached, G._spectra_cached, G._kernel_cached):
+        f.cache_clear()
+    made = []
+    real = G._split_kernel
+    monkeypatch.setattr(G, "_split_kernel", lambda k, ppd: made.append(1) or real(k, ppd))
+    img = _star_image(background=0.02, xyzv=(50.0,) * 4)
+    fov = _fov_for_ppd(128, 8.0)
+    outs = [glare(img, fov_deg=fov, L_wa_cd_m2=L) for L in (0.0500, 0.0501, 0.0503, 0.0507)]
+    assert len(made) == 2  # the two nodes around s(0.05)
+    assert not any(np.array_equal(outs[0], o) for o in outs[1:])  # the interpolation moves
+    for o in outs:
+        np.testing.assert_allclose(o.sum(axis=(0, 1), dtype=np.float64),
+                                   img.sum(axis=(0, 1), dtype=np.float64), rtol=1e-4)
+
+
+def test_auto_psf_is_continuous_at_the_nodes():
+    from nightpipe.stages import glare as G
+    from nightpipe.stages.blueshift import mesopic_weight_Jensen2001
+
+    # L_wa of node 16 (s = ½, the mesopic filter itself), by bisection on the s-curve
+    lo, hi = 0.01, 3.98
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if float(mesopic_weight_Jensen2001(mid)) < 0.5 else (lo, mid)
+    below, above = G._auto_weights(lo), G._auto_weights(hi)
+    assert isinstance(below, G._Blend) and below[1] == SPENCER1995_WEIGHTS["mesopic"]
+    assert below[2] > 1.0 - 1e-6  # all but at the node
+    assert above == SPENCER1995_WEIGHTS["mesopic"] or (
+        isinstance(above, G._Blend) and above[0] == SPENCER1995_WEIGHTS["mesopic"]
+        and above[2] < 1e-6)
+    assert G._auto_weights(1e-3) == SPENCER1995_WEIGHTS["scotopic"]  # below 0.01 cd/m²
+    assert G._auto_weights(10.0) == SPENCER1995_WEIGHTS["photopic"]  # above 3.98 cd/m²
+    k_below, k_at = glare_kernel(8.0, psf="auto", L_wa_cd_m2=lo), glare_kernel(8.0, psf="mesopic")
+    np.testing.assert_allclose(k_below, k_at, rtol=1e-4, atol=1e-9)
 
 
 # --- the kernel -----------------------------------------------------------------------------
