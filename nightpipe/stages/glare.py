@@ -71,6 +71,7 @@ __all__ = [
     "CMF_TABLE_20NM",
     "DEFAULT_KERNEL_RADIUS_DEG",
     "L_WA_DELTA_CD_M2",
+    "AUTO_PSF_NODES",
     "psf_Spencer1995",
     "spencer_weights",
     "adaptation_luminance",
@@ -230,12 +231,7 @@ def spencer_weights(psf="photopic", L_wa_cd_m2=None) -> tuple[float, float, floa
         L = float(L_wa_cd_m2)
         if not math.isfinite(L) or L < 0:
             raise ValueError(f"glare: L_wa_cd_m2 must be finite and ≥ 0, got {L_wa_cd_m2}")
-        s = float(mesopic_weight_Jensen2001(L))
-        lo, hi, t = (
-            ("scotopic", "mesopic", s / 0.5) if s <= 0.5 else ("mesopic", "photopic", (s - 0.5) / 0.5)
-        )
-        a, b = SPENCER1995_WEIGHTS[lo], SPENCER1995_WEIGHTS[hi]
-        return tuple(float((1.0 - t) * x + t * y) for x, y in zip(a, b))
+        return _weights_at(float(mesopic_weight_Jensen2001(L)))
     w = tuple(float(x) for x in np.asarray(psf, dtype=np.float64).ravel())
     if len(w) != 4 or not all(math.isfinite(x) and x >= 0 for x in w) or sum(w[:3]) <= 0:
         raise ValueError(
@@ -280,8 +276,13 @@ def _auto_weights(L_wa_cd_m2: float):
 
 
 def _node_weights(k: int) -> tuple:
-    """spencer_weights at the k-th node of the auto grid (s = k / AUTO_PSF_NODES)."""
-    s = k / AUTO_PSF_NODES
+    """The weights at the k-th node of the auto grid (s = k / AUTO_PSF_NODES)."""
+    return _weights_at(k / AUTO_PSF_NODES)
+
+
+def _weights_at(s: float) -> tuple:
+    """The "auto" weights at photopic weight s: scotopic → mesopic for s in [0, ½], mesopic →
+    photopic for s in [½, 1], linearly."""
     lo, hi, t = (("scotopic", "mesopic", s / 0.5) if s <= 0.5
                  else ("mesopic", "photopic", (s - 0.5) / 0.5))
     a, b = SPENCER1995_WEIGHTS[lo], SPENCER1995_WEIGHTS[hi]
