@@ -184,6 +184,18 @@ def main():
             os.environ[g.CACHE_ENV] = saved_env
     t_warm, fast = timed(lambda: g.glare(img, **params), args.repeat + 2)
     t_auto, _ = timed(lambda: g.glare(img, fov_deg=fov), args.repeat)
+    # A mesopic shot: every frame a slightly different adaptation luminance (between two nodes of
+    # the auto grid, whose kernels the first frame builds), against frames at one node.
+    seq = iter(0.05 * (1.0 + 1e-3 * i) for i in range(1, 100))
+    g.glare(img, fov_deg=fov, L_wa_cd_m2=0.05)
+    t_meso, _ = timed(lambda: g.glare(img, fov_deg=fov, L_wa_cd_m2=next(seq)), args.repeat + 2)
+    t_node, _ = timed(lambda: g.glare(img, fov_deg=fov, psf="mesopic"), args.repeat + 2)
+    # ... and how far the interpolated kernel is from the kernel of the exactly blended weights
+    meso_dev = 0.0
+    for L in np.geomspace(0.012, 3.9, 25):
+        ki = g.glare_kernel(ppd, psf="auto", L_wa_cd_m2=float(L)).astype(np.float64)
+        ke = g.glare_kernel(ppd, psf=g.spencer_weights("auto", float(L))).astype(np.float64)
+        meso_dev = max(meso_dev, float((np.abs(ki - ke).max(axis=(0, 1)) / ke.max(axis=(0, 1))).max()))
     t_direct, direct = timed(lambda: g.glare(img, method="direct", **params))
     t_peer = None if args.no_peer else oiiotool_peer(img, args.repeat)
 
@@ -239,6 +251,9 @@ def main():
           f"(first call after a small warm-up frame: {t_first:.3f} s)")
     print(f"  in process, warm, best of {args.repeat + 2}             : {t_warm:.3f} s")
     print(f"  psf='auto', best of {args.repeat}                    : {t_auto:.3f} s")
+    print(f"  psf='auto', a new mesopic L_wa each frame, best of {args.repeat + 2}: {t_meso:.3f} s "
+          f"(at a node: {t_node:.3f} s); interpolated kernel vs the exactly blended weights' "
+          f"kernel: max {meso_dev:.1e} of its peak (25 levels, 0.012-3.9 cd/m²)")
     print(f"  direct FFT reference                    : {t_direct:.3f} s")
     if t_peer is not None:
         print(f"  peer oiiotool in -o out : {t_peer:.3f} s  (4K XYZV half piz, best of {args.repeat})")
@@ -255,6 +270,8 @@ def main():
         "t_fresh_cached_s": round(t_fresh_cached, 3),
         "t_rebuilt_s": round(t_cold, 3), "t_warm_s": round(t_warm, 3),
         "t_direct_s": round(t_direct, 3),
+        "t_auto_new_mesopic_level_s": round(t_meso, 3), "t_auto_at_node_s": round(t_node, 3),
+        "auto_interpolation_max_over_peak": meso_dev,
         "t_oiiotool_s": None if t_peer is None else round(t_peer, 3),
     }))
     if args.png:
