@@ -42,6 +42,23 @@ def best_of_alternating(cmds, n):
     return [(min(t), t) for t in times]
 
 
+def machine() -> str:
+    """CPU model and the cores this process may use (the ratio depends on the CPU: oiiotool's piz
+    read and write and the stages do not scale alike)."""
+    import os
+    import platform
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            model = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")),
+                         model)
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{model}, {cores} cores"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -59,6 +76,7 @@ def main():
     io.write_xyzv_exr(src, xyzv, dtype="half", compression="piz", force=True,
                       attributes={"nightpipe:fov": float(meta["fov_deg"]), "nightpipe:units": "cd/m^2"})
     print(f"input: {src} ({src.stat().st_size / 1e6:.1f} MB, 3840×2160 XYZV half piz)")
+    print(f"machine: {machine()}")
 
     oiio_cmd = [str(BIN / "oiiotool"), str(src), "-o", str(work / "oiiotool_out.exr")]
     grade_cmd = [str(BIN / "nightpipe"), "grade", str(src), "-o", str(work / "graded.exr"), "--quiet"]
@@ -81,7 +99,8 @@ def main():
     print(f"oiiotool read+write  best of {args.repeat}: {t_oiio:.2f} s  (all: {', '.join(f'{t:.2f}' for t in all_oiio)})")
     print(f"nightpipe grade      best of {args.repeat}: {t_grade:.2f} s  (all: {', '.join(f'{t:.2f}' for t in all_grade)})")
     print(f"ratio grade / oiiotool: {ratio:.2f}  (target ≤ 2.0: {'met' if ratio <= 2.0 else 'NOT met'})")
-    print(json.dumps({"oiiotool_s": round(t_oiio, 3), "grade_s": round(t_grade, 3), "ratio": round(ratio, 3)}))
+    print(json.dumps({"oiiotool_s": round(t_oiio, 3), "grade_s": round(t_grade, 3), "ratio": round(ratio, 3),
+                      "machine": machine()}))
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
 
