@@ -226,12 +226,7 @@ def spencer_weights(psf="photopic", L_wa_cd_m2=None) -> tuple[float, float, floa
         if psf != "auto":
             names = ", ".join(repr(n) for n in (*SPENCER1995_WEIGHTS, "auto"))
             raise ValueError(f"glare: unknown psf {psf!r}; expected one of {names} or 4 weights")
-        if L_wa_cd_m2 is None:
-            raise ValueError("glare: psf='auto' needs the adaptation luminance L_wa_cd_m2")
-        L = float(L_wa_cd_m2)
-        if not math.isfinite(L) or L < 0:
-            raise ValueError(f"glare: L_wa_cd_m2 must be finite and ≥ 0, got {L_wa_cd_m2}")
-        return _weights_at(float(mesopic_weight_Jensen2001(L)))
+        return _weights_at(_auto_s(L_wa_cd_m2))
     w = tuple(float(x) for x in np.asarray(psf, dtype=np.float64).ravel())
     if len(w) != 4 or not all(math.isfinite(x) and x >= 0 for x in w) or sum(w[:3]) <= 0:
         raise ValueError(
@@ -258,13 +253,26 @@ def _weights_of(key, w) -> tuple:
     return (key[0], w) + tuple(key[2:])
 
 
+def _auto_s(L_wa_cd_m2) -> float:
+    """The photopic weight s = mesopic_weight_Jensen2001(L_wa) of ``psf="auto"``, L_wa checked."""
+    if L_wa_cd_m2 is None:
+        raise ValueError("glare: psf='auto' needs the adaptation luminance L_wa_cd_m2")
+    L = float(L_wa_cd_m2)
+    if not math.isfinite(L) or L < 0:
+        raise ValueError(f"glare: L_wa_cd_m2 must be finite and ≥ 0, got {L_wa_cd_m2}")
+    return float(mesopic_weight_Jensen2001(L))
+
+
+def _mix(a: np.ndarray, b: np.ndarray, beta: float) -> np.ndarray:
+    """(1 − beta) a + beta b in float64, as float32 (two nodes' kernel parts)."""
+    return ((1.0 - beta) * a.astype(np.float64) + beta * b.astype(np.float64)).astype(np.float32)
+
+
 def _auto_weights(L_wa_cd_m2: float):
     """The stage's ``psf="auto"`` weights for an adaptation luminance: a node's weights when s
     falls on a node (below 0.01 and above 3.98 cd/m²: the scotopic and photopic filters), else
     the _Blend of the two nodes around s (s = mesopic_weight_Jensen2001(L_wa))."""
-    spencer_weights("auto", L_wa_cd_m2)  # validates L_wa
-    s = float(mesopic_weight_Jensen2001(float(L_wa_cd_m2)))
-    x = s * AUTO_PSF_NODES
+    x = _auto_s(L_wa_cd_m2) * AUTO_PSF_NODES
     k = min(int(math.floor(x)), AUTO_PSF_NODES - 1)
     beta = x - k
     node = _node_weights(k)
@@ -608,8 +616,7 @@ def _kernel(key) -> np.ndarray:
     if not isinstance(w, _Blend):
         return _kernel_cached(*key)
     wa, wb, beta = w
-    ka, kb = _kernel_cached(*_weights_of(key, wa)), _kernel_cached(*_weights_of(key, wb))
-    out = ((1.0 - beta) * ka.astype(np.float64) + beta * kb.astype(np.float64)).astype(np.float32)
+    out = _mix(_kernel_cached(*_weights_of(key, wa)), _kernel_cached(*_weights_of(key, wb)), beta)
     out.setflags(write=False)
     return out
 
@@ -671,8 +678,6 @@ def glare_kernel(
 def _stage_weights(psf, L_wa_cd_m2):
     """The weights the stage uses: spencer_weights, except for ``psf="auto"``: _auto_weights."""
     if isinstance(psf, str) and psf == "auto":
-        if L_wa_cd_m2 is None:
-            raise ValueError("glare: psf='auto' needs the adaptation luminance L_wa_cd_m2")
         return _auto_weights(L_wa_cd_m2)
     return spencer_weights(psf, L_wa_cd_m2)
 
@@ -982,12 +987,10 @@ def _split(key):
     ca, la, ra = _split_cached(_weights_of(key, wa))
     cb, lb, rb = _split_cached(_weights_of(key, wb))
 
-    def mix(a, b):
-        return ((1.0 - beta) * a.astype(np.float64) + beta * b.astype(np.float64)).astype(np.float32)
-
     if [f for f, _ in la] != [f for f, _ in lb]:
         raise AssertionError("glare: the two nodes' decompositions differ in structure")
-    return mix(ca, cb), [(f, mix(a, b)) for (f, a), (_, b) in zip(la, lb)], mix(ra, rb)
+    return (_mix(ca, cb, beta), [(f, _mix(a, b, beta)) for (f, a), (_, b) in zip(la, lb)],
+            _mix(ra, rb, beta))
 
 
 def _spectra(key, level: int, shape) -> np.ndarray:
